@@ -1,0 +1,55 @@
+"""``ltstudio`` command line: the GUI by default, headless sub-commands otherwise."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from pathlib import Path
+
+from app import __version__
+from app.commands import COMMAND_MODULES, CommandError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, like every other bad-input path
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ltstudio", description="Light Transport Studio")
+    parser.add_argument("--version", action="version", version=f"ltstudio {__version__}")
+    parser.add_argument("--profile", dest="gui_profile", metavar="FILE", type=Path,
+                        help="device profile (TOML); default: the virtual rig")
+    parser.add_argument("--screenshot", metavar="FILE.png", type=Path,
+                        help="open the studio, wait until idle, save a PNG of the window, exit")
+    parser.add_argument("--tab", type=int, default=None, metavar="N",
+                        help="tab to show first (0-based)")
+    parser.add_argument("--log-level", default="INFO",
+                        choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        if args.command is None:
+            from app.gui import run_gui  # Qt is imported only for the GUI
+            return run_gui(profile_path=args.gui_profile, screenshot=args.screenshot,
+                           tab=args.tab)
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        sys.stderr.write(f"ltstudio: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("ltstudio: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

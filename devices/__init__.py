@@ -1,0 +1,1 @@
+"""Qt-free device layer: role protocols, plugin registry, profiles, drivers and simulators."""

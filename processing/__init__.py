@@ -1,0 +1,1 @@
+"""Qt-free, device-free numerics and file formats."""

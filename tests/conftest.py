@@ -1,0 +1,69 @@
+"""Suite-wide fixtures: this repo's packages, isolated settings, no leaked threads, a studio factory."""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DIR = REPO_ROOT.parent / "shared"
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+# The package names are generic (app, widgets, devices): make sure they are this repo's.
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))
+for _name in ("app", "widgets", "devices", "processing", "resources"):
+    _module = __import__(_name)
+    _file = Path(_module.__file__).resolve()
+    if REPO_ROOT not in _file.parents:
+        raise RuntimeError(f"package {_name!r} is imported from {_file}, not from {REPO_ROOT}; "
+                           "another package of that name shadows the studio's")
+
+# Library threads that live for the whole process by design (zarr's I/O loop, Qt internals).
+_LONG_LIVED_THREAD_PREFIXES = ("zarr", "asyncio", "QDBus", "ThreadPoolExecutor", "Dummy-",
+                               "pydevd")
+
+
+def _is_ours(thread: threading.Thread) -> bool:
+    return not thread.name.startswith(_LONG_LIVED_THREAD_PREFIXES)
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads():
+    """Fail a test that leaves threads of its own running (tasks, device loops, writers)."""
+    before = set(threading.enumerate())
+    yield
+    deadline = time.monotonic() + 5.0
+    while True:
+        leaked = [t for t in threading.enumerate()
+                  if t not in before and t.is_alive() and _is_ours(t)]
+        if not leaked or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not leaked, f"test leaked threads: {[t.name for t in leaked]}"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def isolated_settings(tmp_path_factory):
+    """QSettings of the tests go to a temporary folder, never the user's."""
+    folder = tmp_path_factory.mktemp("settings")
+    os.environ["XDG_CONFIG_HOME"] = str(folder)
+    try:
+        from PySide6.QtCore import QSettings
+    except ImportError:  # pure tests may run without Qt
+        yield folder
+        return
+    QSettings.setPath(QSettings.IniFormat, QSettings.UserScope, str(folder))
+    yield folder
+
+
+@pytest.fixture
+def shared_dir() -> Path:
+    if not SHARED_DIR.is_dir():
+        pytest.fail(f"shared data folder {SHARED_DIR} is missing (it sits beside the checkout)")
+    return SHARED_DIR

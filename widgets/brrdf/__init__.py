@@ -1,0 +1,3 @@
+from widgets.brrdf.tab import BrrdfTab
+
+__all__ = ["BrrdfTab"]

@@ -1,0 +1,3 @@
+from widgets.calibration.tab import CalibrationTab
+
+__all__ = ["CalibrationTab"]

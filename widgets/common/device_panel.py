@@ -1,0 +1,108 @@
+"""Each role with its plugin, connection and state; the plugin registry with import errors."""
+from __future__ import annotations
+
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QBrush, QColor
+from PySide6.QtWidgets import (QHBoxLayout, QHeaderView, QPushButton, QTreeWidget,
+                               QTreeWidgetItem, QVBoxLayout, QWidget)
+
+from devices.profile import ROLES
+from devices.protocols import ROLE_LABELS
+from widgets.common.context import StudioContext
+
+STATE_COLOURS = {
+    "connected": "#2f855a", "connecting": "#b7791f", "error": "#c53030",
+    "disconnected": "#718096", "not configured": "#a0aec0",
+}
+COLUMNS = ["Role / plugin", "State", "Plugin / kind", "Connection / module"]
+
+
+class DevicePanel(QWidget):
+    """Tree of roles (top) and plugins (below); buttons reconnect or check the selected role."""
+
+    def __init__(self, context: StudioContext, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.context = context
+        self.tree = QTreeWidget()
+        self.tree.setHeaderLabels(COLUMNS)
+        self.tree.setRootIsDecorated(True)
+        self.tree.header().setSectionResizeMode(QHeaderView.ResizeToContents)
+        self.role_items: dict[str, QTreeWidgetItem] = {}
+        self.roles_root = QTreeWidgetItem([f"Profile: {context.devices.profile.name}"])
+        self.plugins_root = QTreeWidgetItem(["Plugins"])
+        self.tree.addTopLevelItems([self.roles_root, self.plugins_root])
+        for role in ROLES:
+            item = QTreeWidgetItem([ROLE_LABELS[role], "", "", ""])
+            item.setData(0, Qt.UserRole, role)
+            self.roles_root.addChild(item)
+            self.role_items[role] = item
+        self._fill_plugins()
+        self.roles_root.setExpanded(True)
+        self.reconnect_button = QPushButton("Reconnect")
+        self.reconnect_all_button = QPushButton("Reconnect all")
+        self.check_button = QPushButton("Self-test")
+        self.reconnect_button.clicked.connect(self.reconnect_selected)
+        self.reconnect_all_button.clicked.connect(lambda: context.devices.connect_all())
+        self.check_button.clicked.connect(self.check_selected)
+        buttons = QHBoxLayout()
+        for button in (self.reconnect_button, self.check_button, self.reconnect_all_button):
+            buttons.addWidget(button)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(2, 2, 2, 2)
+        layout.addWidget(self.tree)
+        layout.addLayout(buttons)
+        context.devices.changed.connect(self.refresh)
+        self.tree.currentItemChanged.connect(lambda *_: self._update_buttons())
+        self.refresh()
+
+    def _fill_plugins(self) -> None:
+        bad = 0
+        for name, info in sorted(self.context.plugins.items()):
+            state = "ok" if info.ok else "import error"
+            item = QTreeWidgetItem([name, state, info.kind or "?", info.target])
+            if not info.ok:
+                bad += 1
+                item.setForeground(1, QBrush(QColor(STATE_COLOURS["error"])))
+                item.setToolTip(1, info.traceback or info.error or "")
+                item.setToolTip(0, info.error or "")
+                item.addChild(QTreeWidgetItem([info.error or "", "", "", ""]))
+            self.plugins_root.addChild(item)
+        self.plugins_root.setText(1, f"{bad} failed" if bad else "all ok")
+        if bad:
+            self.plugins_root.setForeground(1, QBrush(QColor(STATE_COLOURS["error"])))
+            self.plugins_root.setExpanded(True)
+
+    def selected_role(self) -> str | None:
+        item = self.tree.currentItem()
+        return item.data(0, Qt.UserRole) if item is not None else None
+
+    def refresh(self, role: str = "") -> None:
+        for name in ([role] if role else ROLES):
+            slot = self.context.devices.slot(name)
+            item = self.role_items[name]
+            config = slot.config
+            item.setText(1, slot.state)
+            item.setText(2, config.plugin if config else "—")
+            item.setText(3, config.url if config else "")
+            item.setForeground(1, QBrush(QColor(STATE_COLOURS.get(slot.state, "#000000"))))
+            tip = slot.error or slot.identity or ""
+            item.setToolTip(1, tip)
+            item.setToolTip(0, tip)
+        self._update_buttons()
+
+    def _update_buttons(self) -> None:
+        role = self.selected_role()
+        slot = self.context.devices.slot(role) if role else None
+        configured = slot is not None and slot.config is not None
+        self.reconnect_button.setEnabled(configured and slot.state != "connecting")
+        self.check_button.setEnabled(slot is not None and slot.state == "connected")
+
+    def reconnect_selected(self) -> None:
+        role = self.selected_role()
+        if role:
+            self.context.devices.reconnect(role)
+
+    def check_selected(self) -> None:
+        role = self.selected_role()
+        if role and self.context.devices.slot(role).state == "connected":
+            self.context.devices.self_test(role)

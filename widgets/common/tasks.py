@@ -1,0 +1,246 @@
+"""One mechanism for background work in the whole studio.
+
+A plain function or a generator runs on a worker thread; its return value, its yields, its
+progress and its exceptions come back as Qt signals, delivered on the GUI thread. A generator's
+every ``yield`` is a point where cancel takes effect; yield a `Progress` to move the task's
+progress bar. Connect to a task's signals before calling `Task.start` (the manager's
+`TaskManager.submit` does both for you: it connects the callbacks you pass, then starts).
+"""
+from __future__ import annotations
+
+import inspect
+import itertools
+import logging
+import threading
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from PySide6.QtCore import QObject, Signal
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Yield this from a task generator: ``fraction`` in 0…1 (or ``None`` for busy) and a message."""
+
+    fraction: float | None
+    message: str = ""
+
+
+class TaskCancelled(Exception):
+    """Raised inside a plain-function task that checks `TaskControl.raise_if_cancelled`."""
+
+
+class TaskControl:
+    """Handed to task functions that take a ``control`` keyword: progress and cancel for plain functions."""
+
+    def __init__(self, task: "Task"):
+        self._task = task
+
+    @property
+    def cancelled(self) -> bool:
+        return self._task._cancel_event.is_set()
+
+    def raise_if_cancelled(self) -> None:
+        if self.cancelled:
+            raise TaskCancelled(self._task.name)
+
+    def progress(self, fraction: float | None, message: str = "") -> None:
+        self._task.progress.emit(-1.0 if fraction is None else float(fraction), message)
+
+    def emit(self, value: Any) -> None:
+        """Send an intermediate result to the GUI (the task's ``yielded`` signal)."""
+        self._task.yielded.emit(value)
+
+
+class Task(QObject):
+    """A unit of background work and its signals.
+
+    States: ``pending`` → ``running`` → ``done`` | ``failed`` | ``cancelled``.
+    """
+
+    started = Signal()
+    progress = Signal(float, str)        # fraction (−1: busy), message
+    yielded = Signal(object)
+    returned = Signal(object)
+    errored = Signal(object, str)        # exception, formatted traceback
+    cancelled = Signal()
+    finished = Signal()                  # always last, whatever the outcome
+
+    _ids = itertools.count(1)
+
+    def __init__(self, fn: Callable[..., Any], args: tuple = (), kwargs: dict | None = None, *,
+                 name: str = "", cancellable: bool = True,
+                 on_cancel: Callable[[], None] | None = None, parent: QObject | None = None):
+        super().__init__(parent)
+        self.id = next(Task._ids)
+        self.fn, self.args, self.kwargs = fn, args, dict(kwargs or {})
+        self.name = name or getattr(fn, "__name__", "task")
+        self.cancellable = cancellable
+        self.state = "pending"
+        self.result: Any = None
+        self.error: BaseException | None = None
+        self.message = ""
+        self.fraction: float | None = None
+        self._on_cancel = on_cancel
+        self._cancel_event = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.progress.connect(self._remember_progress)
+
+    def _remember_progress(self, fraction: float, message: str) -> None:
+        self.fraction = None if fraction < 0 else fraction
+        self.message = message
+
+    @property
+    def running(self) -> bool:
+        return self.state in ("pending", "running") and self._thread is not None
+
+    def start(self) -> None:
+        if self._thread is not None:
+            raise RuntimeError(f"task {self.name!r} was already started")
+        self._thread = threading.Thread(target=self._run, name=f"task-{self.id}-{self.name}",
+                                        daemon=True)
+        self.state = "running"
+        self._thread.start()
+
+    def cancel(self) -> None:
+        """Ask the task to stop at its next yield (or through its ``on_cancel`` hook)."""
+        if not self.cancellable or self.state not in ("pending", "running"):
+            return
+        self._cancel_event.set()
+        if self._on_cancel is not None:
+            try:
+                self._on_cancel()
+            except Exception:  # the hook is best effort; the task still sees the flag
+                log.exception("cancel hook of task %s failed", self.name)
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait for the worker thread (for shutdown and tests, never from a slot)."""
+        if self._thread is None:
+            return True
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def _wants_control(self) -> bool:
+        try:
+            return "control" in inspect.signature(self.fn).parameters
+        except (TypeError, ValueError):
+            return False
+
+    def _run(self) -> None:
+        self.started.emit()
+        try:
+            kwargs = dict(self.kwargs)
+            if self._wants_control():
+                kwargs["control"] = TaskControl(self)
+            outcome = self.fn(*self.args, **kwargs)
+            if inspect.isgenerator(outcome):
+                outcome = self._drive(outcome)
+            if self._cancel_event.is_set():
+                self.state = "cancelled"
+                self.cancelled.emit()
+            else:
+                self.result, self.state = outcome, "done"
+                self.returned.emit(outcome)
+        except TaskCancelled:
+            self.state = "cancelled"
+            self.cancelled.emit()
+        except BaseException as exc:  # noqa: BLE001 - every failure must reach the user
+            if self._cancel_event.is_set() and _is_cancellation(exc):
+                self.state = "cancelled"
+                self.cancelled.emit()
+            else:
+                self.error, self.state = exc, "failed"
+                self.errored.emit(exc, traceback.format_exc())
+        finally:
+            self.finished.emit()
+
+    def _drive(self, generator) -> Any:
+        try:
+            while True:
+                if self._cancel_event.is_set():
+                    generator.close()
+                    return None
+                value = next(generator)
+                if isinstance(value, Progress):
+                    self.progress.emit(-1.0 if value.fraction is None else value.fraction,
+                                       value.message)
+                else:
+                    self.yielded.emit(value)
+        except StopIteration as stop:
+            return stop.value
+
+
+def _is_cancellation(exc: BaseException) -> bool:
+    return type(exc).__name__ in ("DeviceCancelled", "PlanCancelled", "TaskCancelled")
+
+
+class TaskManager(QObject):
+    """Starts tasks, keeps the list the task panel shows, and reports failures.
+
+    ``task_failed`` carries (task, exception, traceback) for the notification channel.
+    """
+
+    task_added = Signal(object)
+    task_finished = Signal(object)
+    task_failed = Signal(object, object, str)
+    idle = Signal()                      # no task is running any more
+
+    def __init__(self, parent: QObject | None = None):
+        super().__init__(parent)
+        self.tasks: list[Task] = []
+
+    @property
+    def active(self) -> list[Task]:
+        return [t for t in self.tasks if t.state in ("pending", "running")]
+
+    def submit(self, fn: Callable[..., Any], *args: Any, name: str = "",
+               cancellable: bool = True, on_cancel: Callable[[], None] | None = None,
+               on_return: Callable[[Any], None] | None = None,
+               on_yield: Callable[[Any], None] | None = None,
+               on_error: Callable[[BaseException, str], None] | None = None,
+               on_progress: Callable[[float, str], None] | None = None,
+               report_errors: bool = True, **kwargs: Any) -> Task:
+        """Run ``fn(*args, **kwargs)`` in the background; callbacks run on the GUI thread."""
+        task = Task(fn, args, kwargs, name=name, cancellable=cancellable, on_cancel=on_cancel,
+                    parent=self)
+        if on_return is not None:
+            task.returned.connect(on_return)
+        if on_yield is not None:
+            task.yielded.connect(on_yield)
+        if on_progress is not None:
+            task.progress.connect(on_progress)
+        if on_error is not None:
+            task.errored.connect(on_error)
+        if report_errors:
+            task.errored.connect(lambda exc, tb, t=task: self.task_failed.emit(t, exc, tb))
+        task.finished.connect(lambda t=task: self._on_finished(t))
+        self.tasks.append(task)
+        self.task_added.emit(task)
+        task.start()
+        return task
+
+    def _on_finished(self, task: Task) -> None:
+        task.join(1.0)
+        self.task_finished.emit(task)
+        if not self.active:
+            self.idle.emit()
+
+    def forget_finished(self, keep: int = 20) -> None:
+        """Drop old finished tasks from the list, keeping the last ``keep``."""
+        finished = [t for t in self.tasks if t.state not in ("pending", "running")]
+        for task in finished[:-keep] if keep else finished:
+            self.tasks.remove(task)
+            task.deleteLater()
+
+    def shutdown(self, timeout_s: float = 10.0) -> bool:
+        """Cancel every running task and join its thread; True when all ended in time."""
+        for task in self.active:
+            task.cancel()
+        ok = True
+        for task in list(self.tasks):
+            ok &= task.join(timeout_s)
+        return ok

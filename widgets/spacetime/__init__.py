@@ -1,0 +1,3 @@
+from widgets.spacetime.tab import SpaceTimeTab
+
+__all__ = ["SpaceTimeTab"]

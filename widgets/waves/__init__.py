@@ -1,0 +1,3 @@
+from widgets.waves.tab import WavesTab
+
+__all__ = ["WavesTab"]
