@@ -17,9 +17,7 @@ def make_studio(qtbot):
         made.append((context, window))
         window.show()
         if connect:
-            task = context.devices.connect_all()
-            with qtbot.waitSignal(task.finished, timeout=30000):
-                pass
+            context.devices.connect_all()
             qtbot.waitUntil(lambda: not context.tasks.active, timeout=30000)
         return window
 

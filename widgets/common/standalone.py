@@ -15,6 +15,8 @@ from widgets.common.context import build_context
 def run_standalone(tab_cls, argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"python -m {tab_cls.__module__.rsplit('.', 1)[0]}")
     parser.add_argument("--profile", type=Path, default=None, help="device profile (TOML)")
+    parser.add_argument("--screenshot", type=Path, default=None, metavar="FILE.png",
+                        help="save a PNG of the tab once its devices are connected, then exit")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
     app = QApplication.instance() or QApplication(sys.argv[:1])
@@ -27,6 +29,15 @@ def run_standalone(tab_cls, argv: list[str] | None = None) -> int:
     tab.setWindowTitle(f"{tab.title} — Light Transport Studio")
     tab.resize(1000, 700)
     tab.show()
+    if args.screenshot is not None:
+        from PySide6.QtCore import QTimer
+
+        def grab():
+            if tab.isVisible():
+                tab.grab().save(str(args.screenshot), "PNG")
+                tab.close()
+
+        context.tasks.idle.connect(lambda: QTimer.singleShot(200, grab))
     context.devices.connect_all()
     code = app.exec()
     context.shutdown()

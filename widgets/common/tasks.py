@@ -203,8 +203,12 @@ class TaskManager(QObject):
                on_yield: Callable[[Any], None] | None = None,
                on_error: Callable[[BaseException, str], None] | None = None,
                on_progress: Callable[[float, str], None] | None = None,
-               report_errors: bool = True, **kwargs: Any) -> Task:
-        """Run ``fn(*args, **kwargs)`` in the background; callbacks run on the GUI thread."""
+               report_errors: bool = True, start: bool = True, **kwargs: Any) -> Task:
+        """Run ``fn(*args, **kwargs)`` in the background; callbacks run on the GUI thread.
+
+        With ``start=False`` the task is registered but not started: connect to its signals,
+        then call ``task.start()`` (signals emitted before a connection are not replayed).
+        """
         task = Task(fn, args, kwargs, name=name, cancellable=cancellable, on_cancel=on_cancel,
                     parent=self)
         if on_return is not None:
@@ -220,7 +224,8 @@ class TaskManager(QObject):
         task.finished.connect(lambda t=task: self._on_finished(t))
         self.tasks.append(task)
         self.task_added.emit(task)
-        task.start()
+        if start:
+            task.start()
         return task
 
     def _on_finished(self, task: Task) -> None:

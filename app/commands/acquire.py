@@ -1,0 +1,216 @@
+"""``ltstudio acquire PLAN --out SESSION``: run a plan on the devices and record a session.
+
+Also holds what ``ltstudio session resume`` shares with it: connecting the devices a plan needs
+and running the plan into a session with progress on stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from app.commands import CommandError, emit
+from devices.errors import DeviceError, ProfileError
+from devices.manager import DeviceManager
+from devices.plans.library import (
+    PlanError, PlanSpec, dry_run, make_plan, normalize_spec, plan_fingerprint, plan_names,
+)
+from devices.plans.runner import FrameCaptured, PlanRunner, Progress, RunEvent
+from devices.plans.steps import Step, step_roles
+from devices.profile import DeviceProfile, load_profile
+from processing.io.session import SessionError, SessionWriteError, SessionWriter, open_session
+
+#: Runner and writer settings stored in a session, so a resume runs the same way.
+DEFAULT_SETTINGS: dict[str, Any] = {"move_timeout_s": 120.0, "filter_timeout_s": 30.0,
+                                    "snap_timeout_s": 10.0, "writer_queue_size": 32}
+PROGRESS_INTERVAL_S = 0.5
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "acquire", help="run a plan on the devices and record it as a session",
+        description="Run a plan on the devices of a profile (default: the virtual rig) and "
+                    "record frames and finished steps in a new session folder.")
+    parser.add_argument("plan", metavar="PLAN", help=f"plan name: {', '.join(plan_names())}")
+    parser.add_argument("--out", required=True, type=Path, metavar="SESSION",
+                        help="session folder to create (must not exist, or be empty)")
+    parser.add_argument("--param", "-p", action="append", default=[], metavar="KEY=VALUE",
+                        help="plan parameter, repeatable; values are JSON or comma lists "
+                             "(sheets=200, angles_deg=0,90); a KEY ending in _deg is given in "
+                             "degrees and stored as _rad")
+    parser.add_argument("--profile", type=Path, default=None, metavar="FILE",
+                        help="device profile (TOML); default: the virtual rig")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.set_defaults(func=acquire)
+
+
+def acquire(args: argparse.Namespace) -> int:
+    spec, steps = build_plan(args.plan, parse_params(args.param))
+    profile = _load_profile(args.profile)
+    summary = dry_run(steps)
+    plan_record = {**spec.to_json(), "fingerprint": plan_fingerprint(steps), **summary.to_json()}
+    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+        raise CommandError(f"{args.out}: already exists and is not an empty folder")
+
+    def create_writer() -> SessionWriter:
+        return SessionWriter.create(args.out, profile=profile_mapping(profile), plan=plan_record,
+                                    settings=DEFAULT_SETTINGS, capacity=summary.captures,
+                                    queue_size=DEFAULT_SETTINGS["writer_queue_size"])
+
+    result = run_into_session(args.out, steps, create_writer, profile, DEFAULT_SETTINGS,
+                              skip_steps=0)
+    emit(result, args.json, result_text)
+    return 0 if result["complete"] else 1
+
+
+# --- shared with `session resume` ---------------------------------------------------------------
+
+def parse_params(items: list[str]) -> dict[str, Any]:
+    """``["sheets=200", "angles_deg=0,90"]`` → ``{"sheets": 200, "angles_rad": [0, π/2]}``."""
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise CommandError(f"--param {item!r}: expected KEY=VALUE")
+        value = _parse_value(text)
+        if key.endswith("_deg"):
+            key, value = key[: -len("_deg")] + "_rad", _degrees_to_radians(value, item)
+        if key in params:
+            raise CommandError(f"--param {item!r}: parameter {key!r} given twice")
+        params[key] = value
+    return params
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        pass
+    if "," in text:
+        return [_parse_value(part.strip()) for part in text.split(",")]
+    return text
+
+
+def _degrees_to_radians(value: Any, item: str) -> Any:
+    def convert(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise CommandError(f"--param {item!r}: degrees must be numbers, got {v!r}")
+        return math.radians(v)
+    return [convert(v) for v in value] if isinstance(value, list) else convert(value)
+
+
+def build_plan(name: str, params: dict[str, Any]) -> tuple[PlanSpec, list[Step]]:
+    """The normalised spec and the listed steps, or `CommandError` naming the bad parameter."""
+    try:
+        spec = normalize_spec({"name": name, "params": params})
+        return spec, list(make_plan(spec))
+    except PlanError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def _load_profile(path: Path | None) -> DeviceProfile:
+    from resources import VIRTUAL_PROFILE
+
+    try:
+        return load_profile(path or VIRTUAL_PROFILE)
+    except ProfileError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def profile_mapping(profile: DeviceProfile) -> dict[str, Any]:
+    """The profile as the TOML-shaped mapping `devices.profile.parse_profile` reads back."""
+    return {"profile": {"name": profile.name, "source": profile.source},
+            **{role: config.to_json() for role, config in profile.roles.items()}}
+
+
+def connect_roles(manager: DeviceManager, roles: set[str]) -> dict[str, Any]:
+    """Connect the roles a plan needs; `CommandError` names a role that is missing or failed."""
+    for role in sorted(roles):
+        slot = manager.connect(role)
+        if slot.config is None:
+            raise CommandError(f"the plan needs a {role}, but profile {manager.profile.source} "
+                               "has none")
+        if slot.state != "connected":
+            raise CommandError(f"{role} ({slot.config.plugin} at {slot.config.url}) did not "
+                               f"connect: {slot.error}")
+    return {role: manager.device(role) for role in roles}
+
+
+def run_into_session(path: Path, steps: list[Step], open_writer: Callable[[], SessionWriter],
+                     profile: DeviceProfile, settings: dict[str, Any], *,
+                     skip_steps: int) -> dict[str, Any]:
+    """Connect the plan's devices, open the session writer, run the plan; return a result dict."""
+    manager = DeviceManager(profile)
+    try:
+        devices = connect_roles(manager, step_roles(steps))
+        try:
+            writer = open_writer()
+        except (SessionError, SessionWriteError, OSError) as exc:
+            raise CommandError(str(exc)) from None
+        runner = PlanRunner(devices, writer, move_timeout_s=settings["move_timeout_s"],
+                            filter_timeout_s=settings["filter_timeout_s"],
+                            snap_timeout_s=settings["snap_timeout_s"])
+        printer = _ProgressPrinter(writer.frames_written)
+        with _cancel_on_sigterm(runner):
+            outcome = runner.run(steps, skip_steps=skip_steps, on_event=printer)
+        printer.finish()
+    except (DeviceError, SessionWriteError) as exc:
+        raise CommandError(f"acquisition stopped: {exc} — the frames so far are kept in {path}; "
+                           f"continue with `ltstudio session resume {path}`") from None
+    finally:
+        manager.close_all()
+    reader = open_session(path)
+    return {"session": str(path), "outcome": outcome.status, "complete": reader.complete,
+            "frames": reader.frames_written, "frames_this_run": outcome.frames,
+            "steps_done": outcome.steps_done, "total_steps": outcome.total_steps,
+            "seconds": round(outcome.elapsed_s, 3)}
+
+
+def result_text(data: dict[str, Any]) -> str:
+    state = "complete" if data["complete"] else f"{data['outcome']}, incomplete"
+    return (f"session {data['session']}: {data['frames']} frames, step {data['steps_done']} of "
+            f"{data['total_steps']} ({state}); this run {data['frames_this_run']} frames in "
+            f"{data['seconds']:.1f} s")
+
+
+class _ProgressPrinter:
+    """Progress lines on stderr, at most every `PROGRESS_INTERVAL_S` (and at the end)."""
+
+    def __init__(self, frames_before: int):
+        self.frames = frames_before
+        self.done = self.total = 0
+        self._last_print = -math.inf
+
+    def __call__(self, event: RunEvent) -> None:
+        if isinstance(event, FrameCaptured):
+            self.frames = event.index + 1
+        elif isinstance(event, Progress):
+            self.done, self.total = event.done, event.total
+            if time.monotonic() - self._last_print >= PROGRESS_INTERVAL_S:
+                self._print()
+
+    def finish(self) -> None:
+        self._print()
+
+    def _print(self) -> None:
+        self._last_print = time.monotonic()
+        sys.stderr.write(f"ltstudio: step {self.done}/{self.total}, {self.frames} frames\n")
+        sys.stderr.flush()
+
+
+@contextlib.contextmanager
+def _cancel_on_sigterm(runner: PlanRunner) -> Iterator[None]:
+    """Turn SIGTERM into a clean cancel (devices safe, session resumable)."""
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: runner.cancel())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

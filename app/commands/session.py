@@ -1,0 +1,123 @@
+"""``ltstudio session info PATH`` and ``ltstudio session resume PATH``."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from app.commands import CommandError, emit
+from app.commands.acquire import DEFAULT_SETTINGS, result_text, run_into_session
+from devices.errors import ProfileError
+from devices.plans.library import PlanError, PlanSpec, dry_run, make_plan, plan_fingerprint
+from devices.plans.steps import Step
+from devices.profile import parse_profile
+from processing.io.session import SessionError, SessionReader, SessionWriter, open_session
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("session", help="inspect or resume a recorded session")
+    sub = parser.add_subparsers(dest="session_command", metavar="SUBCOMMAND", required=True,
+                                parser_class=type(parser))
+    info = sub.add_parser("info", help="frames, steps done, complete or not, plan")
+    info.add_argument("path", type=Path, metavar="PATH", help="session folder")
+    info.add_argument("--verify", action="store_true",
+                      help="also read every logged frame back and check its crc32")
+    info.add_argument("--json", action="store_true", help="print JSON")
+    info.set_defaults(func=session_info)
+    resume = sub.add_parser("resume", help="continue an interrupted plan at its first "
+                                           "unfinished step, on the session's stored profile")
+    resume.add_argument("path", type=Path, metavar="PATH", help="session folder")
+    resume.add_argument("--json", action="store_true", help="print JSON")
+    resume.set_defaults(func=session_resume)
+
+
+def _open(path: Path) -> SessionReader:
+    try:
+        return open_session(path)
+    except SessionError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def _planned_steps(reader: SessionReader) -> list[Step]:
+    try:
+        return list(make_plan(PlanSpec.from_json(reader.plan, f"{reader.path} attribute 'plan'")))
+    except PlanError as exc:
+        raise CommandError(f"{reader.path}: the stored plan cannot be rebuilt: {exc}") from None
+
+
+def session_info(args: argparse.Namespace) -> int:
+    reader = _open(args.path)
+    data: dict[str, Any] = {
+        "session": str(reader.path), "frames": reader.frames_written,
+        "steps_done": reader.steps_done, "total_steps": None, "complete": reader.complete,
+        "plan": {"name": reader.plan.get("name"), "params": reader.plan.get("params", {})},
+        "frame_shape": list(reader.frame_shape) if reader.frame_shape else None,
+        "dtype": str(reader.dtype) if reader.dtype is not None else None,
+        "created": reader.attributes["created"],
+        "software_version": reader.attributes["software_version"],
+        "torn_last_line": reader.step_log.truncated_tail,
+    }
+    try:
+        summary = dry_run(_planned_steps(reader))
+        data.update(total_steps=summary.steps, planned_frames=summary.captures)
+    except CommandError as exc:  # info still describes a session whose plan is unknown here
+        data["plan_error"] = str(exc)
+    ok = True
+    if args.verify:
+        check = reader.verify()
+        data["verify"] = {"checked": check.checked, "corrupt": check.corrupt}
+        ok = check.ok
+    emit(data, args.json, _info_text)
+    return 0 if ok else 1
+
+
+def _info_text(data: dict[str, Any]) -> str:
+    total = data["total_steps"] if data["total_steps"] is not None else "?"
+    planned = data.get("planned_frames", "?")
+    state = ("complete" if data["complete"] else
+             f"incomplete — continue with `ltstudio session resume {data['session']}`")
+    lines = [f"session   {data['session']}",
+             f"plan      {data['plan']['name']} {json.dumps(data['plan']['params'])}",
+             f"frames    {data['frames']} of {planned} planned"
+             + (f", {data['frame_shape']} {data['dtype']}" if data["frame_shape"] else ""),
+             f"steps     {data['steps_done']} of {total} done, {state}",
+             f"created   {data['created']} (light-transport-studio {data['software_version']})"]
+    if "plan_error" in data:
+        lines.append(f"warning   {data['plan_error']}")
+    if "verify" in data:
+        corrupt = data["verify"]["corrupt"]
+        lines.append(f"verify    {data['verify']['checked']} frames checked, "
+                     + (f"CORRUPT: {corrupt}" if corrupt else "all intact"))
+    return "\n".join(lines)
+
+
+def session_resume(args: argparse.Namespace) -> int:
+    reader = _open(args.path)
+    if reader.complete:
+        raise CommandError(f"{reader.path}: session is already complete "
+                           f"({reader.frames_written} frames)")
+    steps = _planned_steps(reader)
+    stored_fingerprint = reader.plan.get("fingerprint")
+    if stored_fingerprint is not None and stored_fingerprint != plan_fingerprint(steps):
+        raise CommandError(f"{reader.path}: plan {reader.plan.get('name')!r} now builds other "
+                           "steps than when the session started (was the software changed?); "
+                           "it cannot be resumed safely")
+    if reader.steps_done > len(steps):
+        raise CommandError(f"{reader.path}: {reader.steps_done} steps are logged but the plan "
+                           f"has only {len(steps)}")
+    try:
+        profile = parse_profile(reader.profile, f"{reader.path} (stored profile)")
+    except ProfileError as exc:
+        raise CommandError(str(exc)) from None
+    settings = {**DEFAULT_SETTINGS, **reader.settings}
+    capacity = dry_run(steps).captures
+
+    def reopen_writer() -> SessionWriter:
+        return SessionWriter.reopen(reader.path, capacity=capacity,
+                                    queue_size=int(settings["writer_queue_size"]))
+
+    result = run_into_session(reader.path, steps, reopen_writer, profile, settings,
+                              skip_steps=reader.steps_done)
+    emit(result, args.json, result_text)
+    return 0 if result["complete"] else 1

@@ -1,0 +1,439 @@
+"""The plan runner: executes a plan's steps on devices, for the GUI and the command line alike.
+
+Qt-free. `PlanRunner.run` executes on the calling thread (a worker task in the GUI, the main
+thread on the command line); `pause`, `resume` and `cancel` may be called from any thread and
+take effect at the next step (a cancel also aborts a running move or filter change). Whatever
+happens, the run ends with the laser off, the turntable stopped and audio stopped, and with
+everything captured so far written to the session.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+from devices.errors import DeviceCancelled, DeviceNotConnected, DeviceTimeout
+from devices.plans.steps import (
+    STATE_STEP_TYPES, Capture, Checkpoint, Home, MoveTurntable, SetExposure, SetFilter, SetLaser,
+    SetLight, SetSheet, Step, Wait, step_params, step_roles,
+)
+from devices.protocols import Frame
+from devices.status import Status
+
+log = logging.getLogger(__name__)
+
+
+# --- events -------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StepStarted:
+    index: int
+    step: Step
+
+
+@dataclass(frozen=True)
+class StepFinished:
+    index: int
+    step: Step
+
+
+@dataclass(frozen=True)
+class Progress:
+    done: int
+    total: int
+
+
+@dataclass(frozen=True)
+class FrameCaptured:
+    index: int          # frame index in the session (or in this run, without a writer)
+    frame: Frame
+    step_index: int
+
+
+@dataclass(frozen=True)
+class Paused:
+    step_index: int     # the step that runs next on resume
+
+
+@dataclass(frozen=True)
+class Resumed:
+    step_index: int
+
+
+RunEvent = StepStarted | StepFinished | Progress | FrameCaptured | Paused | Resumed
+EventCallback = Callable[[RunEvent], None]
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """How a run ended (errors are raised instead)."""
+
+    status: Literal["completed", "cancelled"]
+    steps_done: int      # including the steps skipped on resume
+    total_steps: int
+    frames: int          # frames captured by this run
+    elapsed_s: float
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+    @property
+    def cancelled(self) -> bool:
+        return self.status == "cancelled"
+
+
+class SessionSink(Protocol):
+    """What the runner needs of a session writer (`processing.io.session.SessionWriter`)."""
+
+    @property
+    def frames_written(self) -> int: ...
+
+    def append_frame(self, image: Any, *, step_index: int, metadata: Mapping[str, Any]) -> int: ...
+
+    def log_step(self, step_index: int, kind: str,
+                 params: Mapping[str, Any] | None = None) -> None: ...
+
+    def finish(self, steps: int) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class _Cancelled(Exception):
+    """Internal: unwinds the run loop when the runner is cancelled."""
+
+
+# Order in which a resumed run re-establishes state: settle optics first, move, laser last.
+_RESTORE_ORDER = ("exposure", "light", "filter:light_filter", "filter:camera_filter", "sheet",
+                  "turntable", "laser")
+
+
+def _state_key(step: Step) -> str:
+    if isinstance(step, (MoveTurntable, Home)):
+        return "turntable"
+    if isinstance(step, SetFilter):
+        return f"filter:{step.role}"
+    return {SetSheet: "sheet", SetLaser: "laser", SetLight: "light",
+            SetExposure: "exposure"}[type(step)]
+
+
+class PlanRunner:
+    """Executes plans on ``devices`` (role → connected device), storing frames with ``writer``.
+
+    Parameters
+    ----------
+    devices
+        Connected devices by profile role (``camera``, ``turntable`` …); a plan may only use
+        roles present here. Every present device is made safe at the end of a run.
+    writer
+        Session writer for frames and the step log, or ``None`` (frames only reach events).
+        A run flushes and closes it when it ends, whichever way.
+    move_timeout_s, filter_timeout_s, snap_timeout_s
+        How long a turntable move, a filter change or a snap may take before `DeviceTimeout`.
+    """
+
+    def __init__(self, devices: Mapping[str, Any], writer: SessionSink | None = None, *,
+                 move_timeout_s: float = 120.0, filter_timeout_s: float = 30.0,
+                 snap_timeout_s: float = 10.0):
+        self.devices = dict(devices)
+        self.writer = writer
+        self.move_timeout_s = move_timeout_s
+        self.filter_timeout_s = filter_timeout_s
+        self.snap_timeout_s = snap_timeout_s
+        self._unpaused = threading.Event()
+        self._unpaused.set()
+        self._cancel_requested = threading.Event()
+        self._lock = threading.Lock()
+        self._active_status: Status | None = None
+        self._running = False
+        self._state: dict[str, Step] = {}
+        self._frames = 0
+        self._done = 0
+        self._emit: EventCallback = _ignore
+        self._executors: dict[type, Callable[[int, Any], None]] = {
+            MoveTurntable: self._move_turntable, Home: self._home, SetSheet: self._set_sheet,
+            SetLaser: self._set_laser, SetFilter: self._set_filter, SetLight: self._set_light,
+            SetExposure: self._set_exposure, Capture: self._capture, Wait: self._wait,
+            Checkpoint: self._checkpoint,
+        }
+
+    # control from any thread
+
+    @property
+    def paused(self) -> bool:
+        return not self._unpaused.is_set()
+
+    def pause(self) -> None:
+        """Stop before the next step (the laser is switched off while paused)."""
+        self._unpaused.clear()
+
+    def resume(self) -> None:
+        self._unpaused.set()
+
+    def cancel(self) -> None:
+        """End the run at the next step; a running move or filter change is cancelled now."""
+        self._cancel_requested.set()
+        self._unpaused.set()
+        with self._lock:
+            status = self._active_status
+        if status is not None:
+            status.cancel()
+
+    # running
+
+    def run(self, plan: Iterable[Step], *, skip_steps: int = 0,
+            on_event: EventCallback | None = None) -> RunOutcome:
+        """Execute ``plan``; with ``skip_steps=k`` continue an interrupted run at step k.
+
+        The plan is listed first, so a bad plan fails before any device moves. Skipped steps
+        are not executed, but the last state they set (turntable angle, sheet, laser, filters,
+        light, exposure) is re-applied before step k.
+
+        Returns
+        -------
+        RunOutcome
+            ``completed`` or ``cancelled``.
+
+        Raises
+        ------
+        DeviceError
+            A device failed; the devices are safe and the writer flushed and closed.
+        """
+        with self._lock:
+            if self._running:
+                raise RuntimeError("this runner is already running a plan")
+            self._running = True
+        self._state, self._frames, self._done = {}, 0, skip_steps
+        self._emit = on_event or _ignore
+        start = time.perf_counter()
+        steps: list[Step] = []
+        try:
+            steps = self._checked_steps(plan, skip_steps)
+            status = self._execute(steps, skip_steps)
+        except BaseException as exc:
+            if self._done < len(steps):
+                exc.add_note(f"while running step {self._done} ({steps[self._done].kind}) "
+                             "of the plan")
+            self._end_run(exc)
+            raise
+        self._end_run(None)
+        return RunOutcome(status, self._done, len(steps), self._frames,
+                          time.perf_counter() - start)
+
+    def _checked_steps(self, plan: Iterable[Step], skip_steps: int) -> list[Step]:
+        steps = list(plan)
+        if not 0 <= skip_steps <= len(steps):
+            raise ValueError(f"skip_steps must be within 0 … {len(steps)}, got {skip_steps}")
+        missing = sorted(step_roles(steps) - set(self.devices))
+        if missing:
+            raise DeviceNotConnected(f"the plan needs role(s) {', '.join(missing)}, "
+                                     "which have no connected device")
+        return steps
+
+    def _execute(self, steps: list[Step], skip_steps: int) -> Literal["completed", "cancelled"]:
+        try:
+            self._restore_state(steps[:skip_steps])
+            self._emit(Progress(self._done, len(steps)))
+            for index in range(skip_steps, len(steps)):
+                self._run_step(index, steps[index])
+                self._done = index + 1
+                self._emit(Progress(self._done, len(steps)))
+            if self.writer is not None:
+                self.writer.finish(len(steps))
+        except _Cancelled:
+            log.info("plan cancelled after %d of %d steps", self._done, len(steps))
+            return "cancelled"
+        return "completed"
+
+    def _run_step(self, index: int, step: Step) -> None:
+        self._pause_point(index)
+        self._emit(StepStarted(index, step))
+        self._executors[type(step)](index, step)
+        if isinstance(step, STATE_STEP_TYPES):
+            self._state[_state_key(step)] = step
+        if self.writer is not None and not isinstance(step, Capture):
+            self.writer.log_step(index, step.kind, step_params(step))
+        self._emit(StepFinished(index, step))
+
+    def _restore_state(self, skipped: list[Step]) -> None:
+        last: dict[str, Step] = {}
+        for step in skipped:
+            if isinstance(step, STATE_STEP_TYPES):
+                last[_state_key(step)] = step
+        for key in sorted(last, key=_RESTORE_ORDER.index):
+            self._check_cancel()
+            log.info("resume: re-applying %s", last[key])
+            self._executors[type(last[key])](-1, last[key])
+            self._state[key] = last[key]
+
+    def _pause_point(self, index: int) -> None:
+        self._check_cancel()
+        if self._unpaused.is_set():
+            return
+        laser = self._state.get("laser")
+        laser_was_on = isinstance(laser, SetLaser) and laser.on
+        if laser_was_on:
+            self.devices["sheet_projector"].set_laser(False)
+        self._emit(Paused(index))
+        self._unpaused.wait()
+        self._check_cancel()
+        if laser_was_on:
+            self.devices["sheet_projector"].set_laser(True)
+        self._emit(Resumed(index))
+
+    def _check_cancel(self) -> None:
+        if self._cancel_requested.is_set():
+            raise _Cancelled
+
+    def _end_run(self, primary: BaseException | None) -> None:
+        """Make the devices safe and close the writer; raise a problem only if nothing else did."""
+        problems = self._make_safe()
+        if self.writer is not None:
+            try:
+                self.writer.close()
+            except Exception as exc:
+                problems.append(exc)
+        self._running = False
+        self._cancel_requested.clear()
+        self._unpaused.set()
+        for problem in problems:
+            log.error("ending the run: %s", problem)
+            if primary is not None:
+                primary.add_note(f"also while ending the run: {problem}")
+        if primary is None and problems:
+            raise problems[0]
+
+    def _make_safe(self) -> list[Exception]:
+        with self._lock:
+            status, self._active_status = self._active_status, None
+        actions: list[tuple[str, Callable[[], None]]] = []
+        if status is not None:
+            actions.append(("cancel the running operation", status.cancel))
+        if "sheet_projector" in self.devices:
+            actions.append(("laser off", lambda: self.devices["sheet_projector"].set_laser(False)))
+        if "turntable" in self.devices:
+            actions.append(("turntable stop", self.devices["turntable"].stop))
+        audio = self.devices.get("audio_out")
+        if audio is not None and audio.running:
+            actions.append(("audio stop", audio.stop))
+        problems = []
+        for what, action in actions:
+            try:
+                action()
+            except Exception as exc:  # every safety action runs, whatever the others do
+                exc.add_note(f"safe state: {what} failed")
+                problems.append(exc)
+        return problems
+
+    # step executors (index −1: re-applied state on resume, not a logged step)
+
+    def _await(self, status: Status, timeout_s: float, what: str, device: Any) -> None:
+        with self._lock:
+            self._active_status = status
+        try:
+            if self._cancel_requested.is_set():
+                status.cancel()
+            status.wait(timeout_s)
+        except DeviceTimeout:
+            if status.done:
+                raise  # the device itself reported a timeout
+            status.cancel()
+            raise DeviceTimeout(f"{what} did not finish within {timeout_s} s",
+                                port=getattr(device, "url", None)) from None
+        except DeviceCancelled:
+            if self._cancel_requested.is_set():
+                raise _Cancelled from None
+            raise
+        finally:
+            with self._lock:
+                self._active_status = None
+
+    def _move_turntable(self, index: int, step: MoveTurntable) -> None:
+        turntable = self.devices["turntable"]
+        self._await(turntable.move_to(step.angle_rad), self.move_timeout_s,
+                    f"turntable move to {step.angle_rad:.4f} rad", turntable)
+
+    def _home(self, index: int, step: Home) -> None:
+        turntable = self.devices["turntable"]
+        self._await(turntable.home(), self.move_timeout_s, "turntable homing", turntable)
+
+    def _set_sheet(self, index: int, step: SetSheet) -> None:
+        self.devices["sheet_projector"].set_sheet(step.index)
+
+    def _set_laser(self, index: int, step: SetLaser) -> None:
+        self.devices["sheet_projector"].set_laser(step.on)
+
+    def _set_filter(self, index: int, step: SetFilter) -> None:
+        device = self.devices[step.role]
+        self._await(device.set_wavelength(step.wavelength_nm), self.filter_timeout_s,
+                    f"{step.role} change to {step.wavelength_nm} nm", device)
+
+    def _set_light(self, index: int, step: SetLight) -> None:
+        self.devices["light_selector"].select(step.source)
+
+    def _set_exposure(self, index: int, step: SetExposure) -> None:
+        self.devices["camera"].set_exposure(step.exposure_s)
+
+    def _capture(self, index: int, step: Capture) -> None:
+        camera = self.devices["camera"]
+        if self.writer is not None and hasattr(camera, "set_frame_seed"):
+            # A simulated camera's noise then follows the session frame index, so a frame is
+            # the same whether or not the run was interrupted and resumed before it.
+            camera.set_frame_seed(self.writer.frames_written)
+        frame = camera.snap(self.snap_timeout_s)
+        metadata = self._frame_metadata(step, frame)
+        if self.writer is not None:
+            frame_index = self.writer.append_frame(frame.image, step_index=index,
+                                                   metadata=metadata)
+        else:
+            frame_index = self._frames
+        self._frames += 1
+        self._emit(FrameCaptured(frame_index, frame, index))
+
+    def _frame_metadata(self, step: Capture, frame: Frame) -> dict[str, Any]:
+        meta = frame.meta
+        metadata: dict[str, Any] = {"label": step.label, "timestamp_s": meta.timestamp_s,
+                                    "exposure_s": meta.exposure_s,
+                                    "camera_frame_index": meta.frame_index}
+        if meta.roi is not None:
+            metadata["roi"] = list(meta.roi)
+        metadata.update(self._commanded_state())
+        if meta.extra:
+            metadata["camera_extra"] = dict(meta.extra)
+        metadata.update(step.metadata)
+        return metadata
+
+    def _commanded_state(self) -> dict[str, Any]:
+        """Device state as the plan set it (what a resumed run re-applies)."""
+        state: dict[str, Any] = {}
+        for step in self._state.values():
+            if isinstance(step, MoveTurntable):
+                state["angle_rad"] = step.angle_rad
+            elif isinstance(step, Home):
+                state["angle_rad"] = 0.0
+            elif isinstance(step, SetSheet):
+                state["sheet"] = step.index
+            elif isinstance(step, SetLaser):
+                state["laser_on"] = step.on
+            elif isinstance(step, SetFilter):
+                state[f"{step.role}_nm"] = step.wavelength_nm
+            elif isinstance(step, SetLight):
+                state["light"] = step.source
+        return state
+
+    def _wait(self, index: int, step: Wait) -> None:
+        if self._cancel_requested.wait(step.seconds):
+            raise _Cancelled
+
+    def _checkpoint(self, index: int, step: Checkpoint) -> None:
+        if self.writer is not None:
+            self.writer.flush()
+
+
+def _ignore(event: RunEvent) -> None:
+    pass

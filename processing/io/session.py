@@ -1,0 +1,590 @@
+"""Crash-safe acquisition sessions: a Zarr v3 group of frames plus an append-only step log.
+
+A session is a folder::
+
+    SESSION/
+      zarr.json          group metadata; attributes: session_format, software, software_version,
+                         created, profile, settings, plan (written atomically)
+      frames/            array (capacity, V, U) of the camera dtype, chunks (1, V, U): one frame
+                         per chunk file frames/c/<t>/0/0; capacity preallocated, trimmed at the end
+      steps.jsonl        one JSON line per finished step, in order; a capture's line (with its
+                         frame index, metadata and crc32) is written only after its chunk is
+                         on disk; the last line {"kind": "end", ...} marks a complete session
+      .lock              held (flock) by the one process writing the session
+
+Frames are counted from the log, never from the array: a chunk whose log line is missing is the
+frame that was in flight when the process died and is written again on resume. Zarr's
+`LocalStore` writes every chunk and metadata document to a temporary file and renames it into
+place (zarr >= 3.1.3), so a killed process never leaves a half-written chunk or zarr.json.
+Everything survives a killed process; after a power loss only what `SessionWriter.flush` synced.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import os
+import queue
+import threading
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+try:  # advisory lock so two processes never write one session; released when a process dies
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
+log = logging.getLogger(__name__)
+
+SESSION_FORMAT = 1
+SOFTWARE = "light-transport-studio"
+LOG_NAME = "steps.jsonl"
+LOCK_NAME = ".lock"
+FRAMES_NAME = "frames"
+END_KIND = "end"
+CAPTURE_KIND = "capture"
+REQUIRED_ATTRIBUTES: dict[str, type] = {"software_version": str, "created": str,
+                                        "profile": dict, "settings": dict, "plan": dict}
+
+
+class SessionError(Exception):
+    """A folder is not a usable session; the message names the file and the field."""
+
+
+class SessionWriteError(Exception):
+    """Writing a session failed (raised in the caller at its next call to the writer)."""
+
+
+def software_version() -> str:
+    """Installed version of the studio (``0+unknown`` in a source tree never installed)."""
+    try:
+        return version(SOFTWARE)
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def frame_crc32(image: np.ndarray) -> int:
+    """CRC-32 of the frame's pixels as little-endian, C-ordered bytes (as stored)."""
+    little = np.ascontiguousarray(image, dtype=image.dtype.newbyteorder("<"))
+    return zlib.crc32(little.data.cast("B")) & 0xFFFFFFFF
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} {value!r} is not JSON-serialisable")
+
+
+def _json_line(record: Mapping[str, Any]) -> bytes:
+    try:
+        text = json.dumps(record, separators=(",", ":"), default=_json_default)
+    except (TypeError, ValueError) as exc:
+        raise SessionWriteError(f"log record for step {record.get('step')} is not JSON: {exc}")
+    return (text + "\n").encode("utf-8")
+
+
+def _json_value(value: Mapping[str, Any], what: str) -> dict[str, Any]:
+    try:
+        return json.loads(json.dumps(dict(value), default=_json_default))
+    except (TypeError, ValueError) as exc:
+        raise SessionWriteError(f"{what} must be JSON-serialisable: {exc}") from None
+
+
+def _now_iso() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+# --- reading ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StepLog:
+    """The complete lines of a step log (a torn last line is left out)."""
+
+    records: list[dict[str, Any]]
+    valid_bytes: int          # length of the file up to the end of the last complete line
+    truncated_tail: bool      # whether a torn last line was ignored
+
+
+def _require(record: dict, key: str, kind: type, where: str) -> Any:
+    value = record.get(key)
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise SessionError(f"{where}: field {key!r} must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def _check_log_record(record: Any, where: str, next_step: int, next_frame: int) -> None:
+    if not isinstance(record, dict):
+        raise SessionError(f"{where}: expected a JSON object, got {type(record).__name__}")
+    kind = _require(record, "kind", str, where)
+    if kind == END_KIND:
+        steps = _require(record, "steps", int, where)
+        if steps != next_step:
+            raise SessionError(f"{where}: field 'steps' is {steps} but {next_step} steps "
+                               "are logged")
+        return
+    step = _require(record, "step", int, where)
+    if step != next_step:
+        raise SessionError(f"{where}: field 'step' is {step}; expected {next_step} (steps are "
+                           "logged in order, without gaps)")
+    if kind == CAPTURE_KIND:
+        frame = _require(record, "frame", int, where)
+        if frame != next_frame:
+            raise SessionError(f"{where}: field 'frame' is {frame}; expected {next_frame}")
+        _require(record, "crc32", int, where)
+        _require(record, "metadata", dict, where)
+
+
+def read_step_log(path: str | Path) -> StepLog:
+    """Read and validate ``steps.jsonl``; `SessionError` names the file, line and field."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise SessionError(f"{path}: step log missing — not a session folder") from None
+    *lines, tail = data.split(b"\n")
+    records: list[dict[str, Any]] = []
+    next_step = next_frame = 0
+    for number, raw in enumerate(lines, start=1):
+        where = f"{path} line {number}"
+        if records and records[-1].get("kind") == END_KIND:
+            raise SessionError(f"{where}: a line follows the final 'end' line")
+        try:
+            record = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise SessionError(f"{where}: not valid JSON ({exc})") from None
+        _check_log_record(record, where, next_step, next_frame)
+        if record["kind"] != END_KIND:
+            next_step += 1
+            next_frame += record["kind"] == CAPTURE_KIND
+        records.append(record)
+    if tail:
+        log.warning("%s: ignoring a torn last line of %d bytes", path, len(tail))
+    return StepLog(records, len(data) - len(tail), bool(tail))
+
+
+def _read_group_attributes(path: Path) -> dict[str, Any]:
+    meta_path = path / "zarr.json"
+    if not meta_path.is_file():
+        if (path / ".zgroup").is_file():
+            raise SessionError(f"{path}: a Zarr v2 group; sessions are Zarr v3 (zarr.json)")
+        raise SessionError(f"{meta_path}: missing — {path} is not a session folder")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SessionError(f"{meta_path}: not readable JSON ({exc})") from None
+    if (not isinstance(meta, dict) or meta.get("zarr_format") != 3
+            or meta.get("node_type") != "group"):
+        raise SessionError(f"{meta_path}: expected a Zarr v3 group "
+                           "(zarr_format 3, node_type group)")
+    attrs = meta.get("attributes")
+    if not isinstance(attrs, dict) or attrs.get("software") != SOFTWARE:
+        raise SessionError(f"{meta_path}: attribute 'software' is not {SOFTWARE!r} — "
+                           "not a Light Transport Studio session")
+    if attrs.get("session_format") != SESSION_FORMAT:
+        raise SessionError(f"{meta_path}: attribute 'session_format' is "
+                           f"{attrs.get('session_format')!r}; this version reads {SESSION_FORMAT}")
+    for key, kind in REQUIRED_ATTRIBUTES.items():
+        if not isinstance(attrs.get(key), kind):
+            raise SessionError(f"{meta_path}: attribute {key!r} must be a {kind.__name__}, "
+                               f"got {attrs.get(key)!r}")
+    return attrs
+
+
+@dataclass(frozen=True)
+class FrameCheck:
+    """Result of `SessionReader.verify`: how many logged frames were checked, which are bad."""
+
+    checked: int
+    corrupt: list[int] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.corrupt
+
+
+class SessionReader:
+    """A validated view of a session folder (use `open_session`)."""
+
+    def __init__(self, path: Path, attributes: dict[str, Any], step_log: StepLog,
+                 frames: zarr.Array | None):
+        self.path = path
+        self.attributes = attributes
+        self.step_log = step_log
+        self._frames = frames
+
+    @property
+    def records(self) -> list[dict[str, Any]]:
+        return self.step_log.records
+
+    @property
+    def frame_records(self) -> list[dict[str, Any]]:
+        return [r for r in self.records if r["kind"] == CAPTURE_KIND]
+
+    @property
+    def frames_written(self) -> int:
+        return len(self.frame_records)
+
+    @property
+    def steps_done(self) -> int:
+        return sum(1 for r in self.records if r["kind"] != END_KIND)
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.records) and self.records[-1]["kind"] == END_KIND
+
+    @property
+    def plan(self) -> dict[str, Any]:
+        return self.attributes["plan"]
+
+    @property
+    def profile(self) -> dict[str, Any]:
+        return self.attributes["profile"]
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return self.attributes["settings"]
+
+    @property
+    def frame_shape(self) -> tuple[int, ...] | None:
+        return tuple(self._frames.shape[1:]) if self._frames is not None else None
+
+    @property
+    def dtype(self) -> np.dtype | None:
+        return np.dtype(self._frames.dtype) if self._frames is not None else None
+
+    def read_frame(self, index: int) -> np.ndarray:
+        """Logged frame ``index`` (0 … frames_written − 1)."""
+        if not 0 <= index < self.frames_written:
+            raise IndexError(f"frame {index} is not in {self.path} "
+                             f"({self.frames_written} frames logged)")
+        return self._frames[index]
+
+    def stack(self) -> np.ndarray:
+        """All logged frames as one (t, v, u) array."""
+        if self._frames is None:
+            raise SessionError(f"{self.path}: no frames recorded yet")
+        return self._frames[: self.frames_written]
+
+    def verify(self) -> FrameCheck:
+        """Read every logged frame back and compare it with the crc32 of its log line."""
+        corrupt = []
+        for record in self.frame_records:
+            try:
+                good = frame_crc32(self._frames[record["frame"]]) == record["crc32"]
+            except Exception as exc:  # an unreadable chunk is a corrupt frame, whatever the codec
+                log.warning("%s: frame %d unreadable: %s", self.path, record["frame"], exc)
+                good = False
+            if not good:
+                corrupt.append(record["frame"])
+        return FrameCheck(self.frames_written, corrupt)
+
+
+def open_session(path: str | Path) -> SessionReader:
+    """Open and validate a session folder for reading.
+
+    Raises
+    ------
+    SessionError
+        The folder is missing, not a session, of another format version, or its log is bad.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise SessionError(f"{path}: no such session folder")
+    attributes = _read_group_attributes(path)
+    step_log = read_step_log(path / LOG_NAME)
+    frames = _open_frames(path, mode="r")
+    count = sum(1 for r in step_log.records if r["kind"] == CAPTURE_KIND)
+    if count and (frames is None or frames.shape[0] < count):
+        raise SessionError(f"{path / FRAMES_NAME / 'zarr.json'}: array holds "
+                           f"{0 if frames is None else frames.shape[0]} frames but the log "
+                           f"records {count}")
+    return SessionReader(path, attributes, step_log, frames)
+
+
+def _open_frames(path: Path, mode: str) -> zarr.Array | None:
+    if not (path / FRAMES_NAME / "zarr.json").is_file():
+        return None
+    try:
+        frames = zarr.open_array(path / FRAMES_NAME, mode=mode, zarr_format=3)
+    except Exception as exc:  # zarr raises many kinds for a damaged array document
+        raise SessionError(f"{path / FRAMES_NAME / 'zarr.json'}: not a readable Zarr array "
+                           f"({exc})") from None
+    if frames.ndim < 3 or frames.chunks != (1, *frames.shape[1:]):
+        raise SessionError(f"{path / FRAMES_NAME / 'zarr.json'}: expected shape (t, v, u …) with "
+                           f"one frame per chunk, got shape {frames.shape} chunks {frames.chunks}")
+    return frames
+
+
+# --- writing ------------------------------------------------------------------------------------
+
+class _Flush:
+    def __init__(self) -> None:
+        self.done = threading.Event()
+
+
+_STOP = object()
+
+
+class SessionWriter:
+    """The one writer of a session: frames and log lines, in order, on one thread.
+
+    Calls put work on a bounded queue and return; when the queue is full they block until the
+    writer thread catches up, so nothing is ever dropped. An error on the writer thread is
+    raised as `SessionWriteError` by the next call. Create with `create` or `reopen`.
+    """
+
+    def __init__(self, path: Path, *, lock_fd: int | None, log_fd: int,
+                 frames: zarr.Array | None, next_frame: int, capacity: int, queue_size: int):
+        self.path = path
+        self._lock_fd = lock_fd
+        self._log_fd = log_fd
+        self._frames = frames
+        self._next_frame = next_frame
+        self._capacity = max(1, capacity)
+        self._format = ((tuple(frames.shape[1:]), np.dtype(frames.dtype))
+                        if frames is not None else None)
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._error: BaseException | None = None
+        self._error_reported = False
+        self._closed = self._finished = False
+        self._thread = threading.Thread(target=self._work, name=f"session-writer {path.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    # construction
+
+    @classmethod
+    def create(cls, path: str | Path, *, profile: Mapping[str, Any], plan: Mapping[str, Any],
+               settings: Mapping[str, Any] | None = None, capacity: int = 1,
+               queue_size: int = 32) -> SessionWriter:
+        """Start a new session folder (which must not exist, or be empty).
+
+        ``capacity`` is the number of frames to preallocate (the plan's dry-run capture count).
+        """
+        path = Path(path)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise SessionError(f"{path}: already exists and is not an empty folder")
+        attributes = {"session_format": SESSION_FORMAT, "software": SOFTWARE,
+                      "software_version": software_version(), "created": _now_iso(),
+                      "profile": _json_value(profile, "profile"),
+                      "settings": _json_value(settings or {}, "settings"),
+                      "plan": _json_value(plan, "plan")}
+        path.mkdir(parents=True, exist_ok=True)
+        lock_fd = _lock(path)
+        # The log exists before the group document: a folder that looks like a session has one.
+        (path / LOG_NAME).touch(exist_ok=False)
+        zarr.open_group(path, mode="a", zarr_format=3, attributes=attributes)
+        log_fd = os.open(path / LOG_NAME, os.O_WRONLY | os.O_APPEND)
+        return cls(path, lock_fd=lock_fd, log_fd=log_fd, frames=None, next_frame=0,
+                   capacity=capacity, queue_size=queue_size)
+
+    @classmethod
+    def reopen(cls, path: str | Path, *, capacity: int | None = None,
+               queue_size: int = 32) -> SessionWriter:
+        """Continue writing an unfinished session: new frames and lines follow the logged ones.
+
+        A torn last log line is cut off and temporary files of a killed write are removed.
+        """
+        path = Path(path)
+        reader = open_session(path)
+        if reader.complete:
+            raise SessionError(f"{path / LOG_NAME}: session is already complete")
+        lock_fd = _lock(path)
+        try:
+            os.truncate(path / LOG_NAME, reader.step_log.valid_bytes)
+            for stale in path.rglob("*.partial"):
+                stale.unlink()
+            log_fd = os.open(path / LOG_NAME, os.O_WRONLY | os.O_APPEND)
+            frames = _open_frames(path, mode="r+")
+        except BaseException:
+            _unlock(lock_fd)
+            raise
+        return cls(path, lock_fd=lock_fd, log_fd=log_fd, frames=frames,
+                   next_frame=reader.frames_written,
+                   capacity=capacity or (frames.shape[0] if frames is not None else 1),
+                   queue_size=queue_size)
+
+    # calls from the producer
+
+    @property
+    def frames_written(self) -> int:
+        """Frames handed to the writer so far (including those of earlier runs)."""
+        return self._next_frame
+
+    def append_frame(self, image: np.ndarray, *, step_index: int,
+                     metadata: Mapping[str, Any]) -> int:
+        """Queue a frame and its capture-step log line; return its frame index.
+
+        The image is copied, so the camera may reuse its buffer at once. Blocks while the
+        queue is full.
+        """
+        self._check_open()
+        image = np.array(image, order="C", copy=True)
+        self._check_format(image)
+        index = self._next_frame
+        line = _json_line({"step": step_index, "kind": CAPTURE_KIND, "frame": index,
+                           "crc32": frame_crc32(image), "metadata": dict(metadata),
+                           "time_s": _wall_time()})
+        self._queue.put((self._write_frame, (index, image, line)))
+        self._next_frame += 1
+        return index
+
+    def log_step(self, step_index: int, kind: str, params: Mapping[str, Any] | None = None) -> None:
+        """Queue the log line of a finished step that stored no frame."""
+        self._check_open()
+        if kind in (CAPTURE_KIND, END_KIND):
+            raise ValueError(f"kind {kind!r} is written by append_frame/finish, not log_step")
+        line = _json_line({"step": step_index, "kind": kind, "params": dict(params or {}),
+                           "time_s": _wall_time()})
+        self._queue.put((self._write_line, (line,)))
+
+    def update_attributes(self, attributes: Mapping[str, Any]) -> None:
+        """Queue an atomic update of the session's group attributes (e.g. ground truth)."""
+        self._check_open()
+        self._queue.put((self._write_attributes, (_json_value(attributes, "attributes"),)))
+
+    def finish(self, steps: int) -> None:
+        """Queue the end: trim the frame array to the frames written, then the final 'end' line."""
+        self._check_open()
+        line = _json_line({"kind": END_KIND, "steps": steps, "frames": self._next_frame,
+                           "time_s": _wall_time()})
+        self._queue.put((self._write_end, (self._next_frame, line)))
+        self._finished = True
+
+    def flush(self) -> None:
+        """Wait until everything queued so far is written and the log is synced to disk."""
+        self._raise_pending()
+        if self._closed:
+            return
+        marker = _Flush()
+        self._queue.put(marker)
+        marker.done.wait()
+        self._raise_pending()
+
+    def close(self) -> None:
+        """Write what is queued, stop the writer thread and release the session."""
+        if not self._closed:
+            self._closed = True
+            self._queue.put(_STOP)
+            self._thread.join()
+            os.close(self._log_fd)
+            _unlock(self._lock_fd)
+        if not self._error_reported:
+            self._raise_pending()
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        self._raise_pending()
+        if self._closed or self._finished:
+            state = "closed" if self._closed else "finished"
+            raise SessionWriteError(f"{self.path}: the writer is {state}")
+
+    def _raise_pending(self) -> None:
+        if self._error is not None:
+            self._error_reported = True
+            raise SessionWriteError(f"writing session {self.path} failed: "
+                                    f"{type(self._error).__name__}: {self._error}") from self._error
+
+    def _check_format(self, image: np.ndarray) -> None:
+        if image.ndim not in (2, 3) or image.dtype.hasobject:
+            raise SessionWriteError(f"frame must be a 2-D (or 3-D colour) numeric array, "
+                                    f"got shape {image.shape} dtype {image.dtype}")
+        if self._format is None:
+            self._format = (image.shape, image.dtype)
+        elif (image.shape, image.dtype) != self._format:
+            raise SessionWriteError(f"frame of shape {image.shape} {image.dtype} does not match "
+                                    f"the session's {self._format[0]} {self._format[1]}")
+
+    # the writer thread
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            if isinstance(item, _Flush):
+                self._sync(item)
+                continue
+            if self._error is not None:
+                continue  # keep draining so a blocked producer wakes up and sees the error
+            function, args = item
+            try:
+                function(*args)
+            except BaseException as exc:  # reported to the producer at its next call
+                log.error("session writer for %s failed: %s", self.path, exc)
+                self._error = exc
+
+    def _sync(self, marker: _Flush) -> None:
+        try:
+            if self._error is None:
+                os.fsync(self._log_fd)
+        except OSError as exc:
+            self._error = exc
+        finally:
+            marker.done.set()
+
+    def _write_frame(self, index: int, image: np.ndarray, line: bytes) -> None:
+        if self._frames is None:
+            self._frames = self._create_frames(image)
+        if index >= self._frames.shape[0]:
+            grown = max(index + 1, 2 * self._frames.shape[0])
+            log.info("%s: growing frame capacity to %d", self.path, grown)
+            self._frames.resize((grown, *self._frames.shape[1:]))
+        self._frames[index] = image  # returns once the chunk file is renamed into place
+        self._write_line(line)
+
+    def _create_frames(self, image: np.ndarray) -> zarr.Array:
+        group = zarr.open_group(self.path, mode="r+", zarr_format=3)
+        names = ("t", "v", "u", "c")[: image.ndim + 1]
+        return group.create_array(FRAMES_NAME, shape=(self._capacity, *image.shape),
+                                  chunks=(1, *image.shape), dtype=image.dtype, fill_value=0,
+                                  dimension_names=names)
+
+    def _write_line(self, line: bytes) -> None:
+        view = memoryview(line)
+        while view:
+            view = view[os.write(self._log_fd, view):]
+
+    def _write_attributes(self, attributes: dict[str, Any]) -> None:
+        zarr.open_group(self.path, mode="r+", zarr_format=3).attrs.update(attributes)
+
+    def _write_end(self, frames: int, line: bytes) -> None:
+        if self._frames is not None and frames and self._frames.shape[0] != frames:
+            self._frames.resize((frames, *self._frames.shape[1:]))
+        self._write_line(line)
+        os.fsync(self._log_fd)
+
+
+def _wall_time() -> float:
+    return round(_dt.datetime.now(_dt.timezone.utc).timestamp(), 6)
+
+
+def _lock(path: Path) -> int | None:
+    if fcntl is None:  # pragma: no cover - Windows
+        return None
+    fd = os.open(path / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise SessionError(f"{path}: another process is writing this session") from None
+    return fd
+
+
+def _unlock(fd: int | None) -> None:
+    if fd is not None:
+        os.close(fd)  # closing the descriptor releases the flock

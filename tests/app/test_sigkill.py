@@ -1,0 +1,175 @@
+"""Kill a real acquisition with SIGKILL mid-sweep, check the session, resume it to completion.
+
+The expected frames are rendered independently from each logged frame's commanded state with
+the simulated camera's `render_frame`, seeded with the session frame index (the runner seeds a
+simulated camera so; see devices.sim.camera for its determinism contract).
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+
+from devices.sim.camera import render_frame
+from devices.sim.scene import DEFAULT_OBJECT_NAME, SceneSnapshot
+from processing.io.session import LOG_NAME, SessionReader, open_session
+from resources import VIRTUAL_PROFILE
+
+REPO = Path(__file__).resolve().parents[2]
+FRAMES = 200
+SHEETS_ARGS = ["-p", f"sheets={FRAMES}"]
+POLL_S = 0.002
+START_TIMEOUT_S = 60.0
+
+
+def ltstudio(*args: str) -> list[str]:
+    return [sys.executable, "-m", "app", *args]
+
+
+def logged_frames(log_path: Path) -> int:
+    try:
+        return log_path.read_bytes().count(b'"kind":"capture"')
+    except FileNotFoundError:
+        return 0
+
+
+def kill_when_logged(command: list[str], log_path: Path, frames: int, stderr_path: Path,
+                     signum: int = signal.SIGKILL) -> int:
+    """Start ``command``, send ``signum`` once ``frames`` captures are logged.
+
+    Returns the number of frames logged when the child had ended.
+    """
+    with open(stderr_path, "wb") as stderr:
+        child = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=stderr)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while logged_frames(log_path) < frames:
+            assert child.poll() is None, f"child ended early: {stderr_path.read_text()}"
+            assert time.monotonic() < deadline, "child did not reach the kill point in time"
+            time.sleep(POLL_S)
+        os.kill(child.pid, signum)
+    finally:
+        child.wait(timeout=30)
+    expected_code = -signal.SIGKILL if signum == signal.SIGKILL else 1  # SIGTERM: clean cancel
+    assert child.returncode == expected_code, stderr_path.read_text()
+    return logged_frames(log_path)
+
+
+def expected_frame(reader: SessionReader, frame_index: int) -> np.ndarray:
+    record = reader.frame_records[frame_index]
+    meta = record["metadata"]
+    camera = reader.profile["camera"]
+    snapshot = SceneSnapshot(
+        sheet=float(meta["sheet"]), sheet_count=reader.profile["sheet_projector"]["sheet_count"],
+        galvo_angle_rad=0.0, laser_on=meta["laser_on"], turntable_angle_rad=meta["angle_rad"],
+        turntable_moving=False, light_source=None, filter_wavelengths_nm={},
+        object_name=DEFAULT_OBJECT_NAME, time_s=0.0)
+    return render_frame(snapshot, (camera["height"], camera["width"]), meta["exposure_s"],
+                        frame_index, bit_depth=camera["bit_depth"], seed=camera.get("seed", 0))
+
+
+def check_logged_frames(session: Path) -> SessionReader:
+    """Every logged frame intact (crc32) and equal to the frame rendered from its state."""
+    reader = open_session(session)
+    assert reader.verify().ok
+    for index in range(reader.frames_written):
+        np.testing.assert_array_equal(reader.read_frame(index), expected_frame(reader, index),
+                                      err_msg=f"frame {index}")
+    sheets = [r["metadata"]["sheet"] for r in reader.frame_records]
+    assert sheets == list(range(reader.frames_written))
+    return reader
+
+
+def unlogged_chunks(session: Path, frames_logged: int) -> list[int]:
+    chunk_dir = session / "frames" / "c"
+    return sorted(int(p.name) for p in chunk_dir.iterdir() if int(p.name) >= frames_logged)
+
+
+def session_info(session: Path) -> dict:
+    result = subprocess.run(ltstudio("session", "info", str(session), "--json"), cwd=REPO,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def resume(session: Path) -> dict:
+    result = subprocess.run(ltstudio("session", "resume", str(session), "--json"), cwd=REPO,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def check_killed_session(session: Path, frames_at_kill: int) -> None:
+    assert frames_at_kill < FRAMES
+    reader = check_logged_frames(session)
+    assert reader.frames_written == frames_at_kill and not reader.complete
+    # At most the frame in flight reached the disk without its log line; resume rewrites it.
+    assert len(unlogged_chunks(session, reader.frames_written)) <= 1
+    info = session_info(session)
+    assert not info["complete"] and info["frames"] == frames_at_kill
+    assert info["steps_done"] < info["total_steps"]
+
+
+def check_completed(session: Path, result: dict) -> None:
+    assert result["complete"] and result["frames"] == FRAMES
+    reader = check_logged_frames(session)
+    assert reader.complete and reader.frames_written == FRAMES
+    assert reader.stack().shape == (FRAMES, reader.profile["camera"]["height"],
+                                    reader.profile["camera"]["width"])
+    info = session_info(session)
+    assert info["complete"] and info["steps_done"] == info["total_steps"]
+
+
+@pytest.mark.slow
+def test_sigkill_mid_acquisition_then_resume_completes_the_stack(tmp_path):
+    """The virtual profile as shipped (640 × 480): kill once at a seeded random frame."""
+    kill_at = random.Random(20240611).randint(20, 160)
+    session = tmp_path / "session"
+    frames = kill_when_logged(ltstudio("acquire", "sweep", *SHEETS_ARGS, "--out", str(session)),
+                              session / LOG_NAME, kill_at, tmp_path / "acquire.err")
+    check_killed_session(session, frames)
+    check_completed(session, resume(session))
+
+
+@pytest.mark.slow
+def test_sigkill_during_acquisition_and_during_resume(tmp_path):
+    """A small sensor (160 × 120), killed twice: in the acquisition and again in the resume."""
+    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
+    data["camera"].update(width=160, height=120)
+    profile = tmp_path / "small.toml"
+    profile.write_text(tomli_w.dumps(data))
+    rng = random.Random(7)
+    first = rng.randint(20, 80)
+    second = rng.randint(first + 30, 140)  # ≥ 60 frames before the end: room for a slow poll
+    session = tmp_path / "session"
+    frames = kill_when_logged(
+        ltstudio("acquire", "sweep", *SHEETS_ARGS, "--profile", str(profile),
+                 "--out", str(session)),
+        session / LOG_NAME, first, tmp_path / "acquire.err")
+    check_killed_session(session, frames)
+    frames = kill_when_logged(ltstudio("session", "resume", str(session)), session / LOG_NAME,
+                              second, tmp_path / "resume.err")
+    check_killed_session(session, frames)
+    check_completed(session, resume(session))
+
+
+@pytest.mark.slow
+def test_sigterm_cancels_cleanly_and_the_session_resumes(tmp_path):
+    session = tmp_path / "session"
+    frames = kill_when_logged(ltstudio("acquire", "sweep", *SHEETS_ARGS, "--out", str(session)),
+                              session / LOG_NAME, 30, tmp_path / "acquire.err", signal.SIGTERM)
+    reader = check_logged_frames(session)
+    assert reader.frames_written == frames < FRAMES and not reader.complete
+    assert not list(session.rglob("*.partial"))  # a cancel finishes the write in progress
+    assert "step" in (tmp_path / "acquire.err").read_text()
+    check_completed(session, resume(session))

@@ -1,0 +1,125 @@
+"""The background-task mechanism: results, yields, progress, errors and cancel come back as signals."""
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from widgets.common.tasks import Progress, TaskManager
+
+
+@pytest.fixture
+def tasks(qtbot):
+    manager = TaskManager()
+    yield manager
+    assert manager.shutdown(5.0)
+
+
+def test_plain_function_returns_on_gui_thread(qtbot, tasks):
+    seen = {}
+
+    def work(a, b):
+        seen["worker"] = threading.current_thread()
+        return a + b
+
+    def on_return(value):
+        seen["value"] = value
+        seen["receiver"] = threading.current_thread()
+
+    task = tasks.submit(work, 2, 3, on_return=on_return, start=False)
+    with qtbot.waitSignal(task.finished, timeout=5000):
+        task.start()
+    qtbot.waitUntil(lambda: "value" in seen)
+    assert seen["value"] == 5 and task.state == "done" and task.result == 5
+    assert seen["worker"] is not threading.main_thread()
+    assert seen["receiver"] is threading.main_thread()
+
+
+def test_generator_progress_and_yields(qtbot, tasks):
+    progress, yielded = [], []
+
+    def work():
+        for i in range(4):
+            yield Progress((i + 1) / 4, f"step {i + 1}")
+            yield i * 10
+        return "finished"
+
+    task = tasks.submit(work, on_progress=lambda f, m: progress.append((f, m)),
+                        on_yield=yielded.append, start=False)
+    with qtbot.waitSignal(task.returned, timeout=5000) as blocker:
+        task.start()
+    qtbot.waitUntil(lambda: len(yielded) == 4)
+    assert blocker.args == ["finished"]
+    assert yielded == [0, 10, 20, 30]
+    assert progress[-1] == (1.0, "step 4") and len(progress) == 4
+    assert task.fraction == 1.0 and task.message == "step 4"
+
+
+def test_cancel_stops_a_generator_at_its_next_yield_and_runs_its_finally(qtbot, tasks):
+    cleaned = threading.Event()
+    steps = []
+
+    def endless():
+        try:
+            while True:
+                steps.append(1)
+                time.sleep(0.01)
+                yield Progress(None, "working")
+        finally:
+            cleaned.set()
+
+    task = tasks.submit(endless)
+    qtbot.waitUntil(lambda: len(steps) >= 3, timeout=5000)
+    with qtbot.waitSignal(task.cancelled, timeout=5000):
+        task.cancel()
+    assert cleaned.is_set()
+    assert task.state == "cancelled"
+    count = len(steps)
+    time.sleep(0.05)
+    assert len(steps) == count
+
+
+def test_plain_function_with_control_sees_cancel(qtbot, tasks):
+    started = threading.Event()
+
+    def work(control):
+        started.set()
+        while True:
+            control.raise_if_cancelled()
+            time.sleep(0.005)
+
+    task = tasks.submit(work)
+    assert started.wait(5)
+    with qtbot.waitSignal(task.cancelled, timeout=5000):
+        task.cancel()
+    assert task.state == "cancelled"
+
+
+def test_exception_reaches_errored_and_task_failed_with_traceback(qtbot, tasks):
+    failures = []
+    tasks.task_failed.connect(lambda task, exc, tb: failures.append((task, exc, tb)))
+
+    def broken():
+        raise ValueError("the parameter `exposure_s` must be positive, got -1")
+
+    task = tasks.submit(broken, name="broken task", start=False)
+    with qtbot.waitSignal(task.errored, timeout=5000) as blocker:
+        task.start()
+    exc, tb = blocker.args
+    assert isinstance(exc, ValueError) and "exposure_s" in str(exc)
+    assert "Traceback" in tb and "broken" in tb
+    qtbot.waitUntil(lambda: len(failures) == 1)
+    assert failures[0][0] is task and task.state == "failed"
+
+
+def test_idle_signal_after_last_task(qtbot, tasks):
+    gate = threading.Event()
+    first = tasks.submit(gate.wait, 5)
+    second = tasks.submit(lambda: 1, start=False)
+    with qtbot.waitSignal(second.finished, timeout=5000):
+        second.start()
+    assert tasks.active == [first]
+    with qtbot.waitSignal(tasks.idle, timeout=5000):
+        gate.set()
+    assert tasks.active == []
