@@ -19,7 +19,10 @@ def _ensure_platform(screenshot: bool) -> None:
             or os.environ.get("WAYLAND_DISPLAY"):
         return
     if screenshot:
-        os.environ["QT_QPA_PLATFORM"] = "offscreen"
+        from resources import resource_path
+
+        os.environ["QT_QPA_PLATFORM"] = \
+            f"offscreen:configfile={resource_path('offscreen-screen.json')}"
         return
     raise CommandError("no display: set DISPLAY (or run under xvfb-run), "
                        "or use --screenshot FILE.png to render the window without one")

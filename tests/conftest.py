@@ -12,7 +12,10 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DIR = REPO_ROOT.parent / "shared"
 
-os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+# Offscreen Qt gets a 1920×1200 screen (its default 800×800 clamps restored window geometry).
+if os.environ.get("QT_QPA_PLATFORM", "offscreen") == "offscreen":
+    os.environ["QT_QPA_PLATFORM"] = ("offscreen:configfile="
+                                     f"{REPO_ROOT / 'resources' / 'offscreen-screen.json'}")
 
 # The package names are generic (app, widgets, devices): make sure they are this repo's.
 if str(REPO_ROOT) not in sys.path:

@@ -100,11 +100,11 @@ def test_warning_logged_from_a_device_thread_reaches_the_panel(qtbot, studio):
 def test_settings_restore_tab_and_geometry(qtbot, make_studio):
     first = make_studio(connect=False)
     first.tab_widget.setCurrentIndex(2)
-    first.resize(1234, 811)
+    first.resize(1000, 580)
     first.close()
     second = make_studio(connect=False)
     assert second.tab_widget.currentIndex() == 2
-    assert (second.width(), second.height()) == (1234, 811)
+    assert (second.width(), second.height()) == (first.width(), first.height()) == (1000, 580)
 
 
 def test_reconnect_after_device_failure(qtbot, studio):

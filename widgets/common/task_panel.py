@@ -26,9 +26,16 @@ class TaskRow(QFrame):
         self.cancel_button.setEnabled(task.cancellable)
         self.cancel_button.clicked.connect(task.cancel)
         self.cancel_button.clicked.connect(lambda: self.message.setText("cancelling…"))
+        # tasks that can pause (plans) carry (pause, resume) callables
+        self.pause_hooks = task.pause_hooks
+        self.pause_button = QPushButton("Pause")
+        self.pause_button.setCheckable(True)
+        self.pause_button.setVisible(self.pause_hooks is not None)
+        self.pause_button.toggled.connect(self.on_pause_toggled)
         top = QHBoxLayout()
         top.setContentsMargins(0, 0, 0, 0)
         top.addWidget(self.name, 1)
+        top.addWidget(self.pause_button)
         top.addWidget(self.cancel_button)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(4, 2, 4, 2)
@@ -41,6 +48,12 @@ class TaskRow(QFrame):
         if task.state not in ("pending", "running"):
             self.on_finished()
 
+    def on_pause_toggled(self, paused: bool) -> None:
+        pause, resume = self.pause_hooks
+        (pause if paused else resume)()
+        self.pause_button.setText("Resume" if paused else "Pause")
+        self.message.setText("paused" if paused else "resuming…")
+
     def on_progress(self, fraction: float, message: str) -> None:
         if fraction < 0:
             self.bar.setRange(0, 0)
@@ -52,6 +65,7 @@ class TaskRow(QFrame):
 
     def on_finished(self) -> None:
         self.cancel_button.setEnabled(False)
+        self.pause_button.setEnabled(False)
         self.bar.setRange(0, 1000)
         state = self.task.state
         if state == "done":

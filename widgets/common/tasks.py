@@ -74,8 +74,12 @@ class Task(QObject):
 
     def __init__(self, fn: Callable[..., Any], args: tuple = (), kwargs: dict | None = None, *,
                  name: str = "", cancellable: bool = True,
-                 on_cancel: Callable[[], None] | None = None, parent: QObject | None = None):
+                 on_cancel: Callable[[], None] | None = None,
+                 pause_hooks: tuple[Callable[[], None], Callable[[], None]] | None = None,
+                 parent: QObject | None = None):
         super().__init__(parent)
+        #: (pause, resume) callables for work that can pause (plans); ``None`` otherwise
+        self.pause_hooks = pause_hooks
         self.id = next(Task._ids)
         self.fn, self.args, self.kwargs = fn, args, dict(kwargs or {})
         self.name = name or getattr(fn, "__name__", "task")
@@ -199,6 +203,7 @@ class TaskManager(QObject):
 
     def submit(self, fn: Callable[..., Any], *args: Any, name: str = "",
                cancellable: bool = True, on_cancel: Callable[[], None] | None = None,
+               pause_hooks: tuple[Callable[[], None], Callable[[], None]] | None = None,
                on_return: Callable[[Any], None] | None = None,
                on_yield: Callable[[Any], None] | None = None,
                on_error: Callable[[BaseException, str], None] | None = None,
@@ -210,7 +215,7 @@ class TaskManager(QObject):
         then call ``task.start()`` (signals emitted before a connection are not replayed).
         """
         task = Task(fn, args, kwargs, name=name, cancellable=cancellable, on_cancel=on_cancel,
-                    parent=self)
+                    pause_hooks=pause_hooks, parent=self)
         if on_return is not None:
             task.returned.connect(on_return)
         if on_yield is not None:

@@ -1,0 +1,72 @@
+"""Plans run from the GUI through the task mechanism: progress, pause, resume, cancel, failures."""
+from __future__ import annotations
+
+import math
+import time
+
+from PySide6.QtCore import Qt
+
+from devices.plans.library import dry_run, make_plan
+from processing.io.session import SessionWriter, open_session
+from widgets.common.plan_task import submit_plan
+
+
+def _writer(path, steps):
+    return SessionWriter.create(path, profile={}, plan={"name": "sweep"},
+                                capacity=dry_run(steps).captures)
+
+
+def test_sweep_runs_pauses_resumes_and_cancels_with_devices_safe(qtbot, studio, tmp_path):
+    context = studio.context
+    steps = list(make_plan({"name": "sweep", "params": {"sheets": 400}}))
+    writer = _writer(tmp_path / "s", steps)
+    plan = submit_plan(context, steps, name="sweep", writer=writer)
+    row = studio.task_panel.rows[plan.task.id]
+    assert not row.pause_button.isHidden(), "plans can be paused from the task panel"
+    qtbot.waitUntil(lambda: plan.latest_frame.get()[0] >= 5, timeout=20000)
+
+    qtbot.mouseClick(row.pause_button, Qt.LeftButton)
+    assert plan.paused and row.pause_button.text() == "Resume"
+    time.sleep(0.3)                      # let the step in progress finish
+    paused_at = plan.latest_frame.get()[0]
+    time.sleep(0.3)
+    assert plan.latest_frame.get()[0] == paused_at, "no frame is captured while paused"
+    assert not context.devices.manager.device("sheet_projector").laser_on
+
+    qtbot.mouseClick(row.pause_button, Qt.LeftButton)
+    qtbot.waitUntil(lambda: plan.latest_frame.get()[0] >= paused_at + 5, timeout=20000)
+    with qtbot.waitSignal(plan.task.finished, timeout=20000):
+        qtbot.mouseClick(row.cancel_button, Qt.LeftButton)
+    assert plan.task.state in ("cancelled", "done")
+    assert plan.task.result is None or plan.task.result.status == "cancelled"
+    projector = context.devices.manager.device("sheet_projector")
+    assert projector.laser_on is False
+    reader = open_session(tmp_path / "s")
+    assert 10 <= reader.frames_written < 400
+    assert reader.verify().ok
+
+
+def test_cable_pulled_mid_move_marks_device_and_keeps_frames(qtbot, studio, tmp_path):
+    context = studio.context
+    steps = list(make_plan({"name": "sweep",
+                            "params": {"sheets": 20, "angles_rad": [0.0, math.pi]}}))
+    writer = _writer(tmp_path / "s", steps)
+    turntable = context.devices.manager.device("turntable")
+    plan = submit_plan(context, steps, name="two-angle sweep", writer=writer, start=False)
+    with qtbot.waitSignal(plan.task.finished, timeout=30000):
+        plan.task.start()
+        qtbot.waitUntil(lambda: plan.latest_frame.get()[0] >= 19, timeout=20000)
+        qtbot.waitUntil(lambda: turntable.moving, timeout=10000)
+        turntable.disconnect()           # the cable comes out during the move to 180°
+    assert plan.task.state == "failed"
+    assert type(plan.task.error).__name__ == "DeviceDisconnected"
+    item = studio.device_panel.role_items["turntable"]
+    qtbot.waitUntil(lambda: item.text(1) == "error", timeout=5000)
+    assert "DeviceDisconnected" in item.toolTip(1)
+    panel = studio.notification_panel
+    qtbot.waitUntil(lambda: any("DeviceDisconnected" in panel.list.topLevelItem(i).text(2)
+                                or "cable" in panel.list.topLevelItem(i).text(2)
+                                for i in range(panel.list.topLevelItemCount())), timeout=5000)
+    reader = open_session(tmp_path / "s")
+    assert reader.frames_written == 20 and reader.verify().ok
+    assert context.devices.manager.device("sheet_projector").laser_on is False
