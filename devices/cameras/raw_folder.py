@@ -1,0 +1,296 @@
+"""Camera that watches the folder a tethered DSLR writes to and decodes each new RAW file.
+
+Decoding (the seed's ``dcraw -h``, §3.4.1, made linear): LibRaw (rawpy) unpacks the raw CFA
+data; each 2 × 2 CFA block becomes one pixel, the mean of its four photosites after subtracting
+each one's black level. The result is a half-size, linear, grayscale ``uint16`` image in raw
+counts (no demosaicing, white balance, colour matrix or gamma), so intensities stay
+proportional to light as laser-sheet detection and reflectance measurement need. ``dcraw -h``
+also halves the size by taking each 2 × 2 block as one pixel, but then applies white balance,
+colour conversion and gamma.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rawpy
+
+from devices.base import BaseDevice
+from devices.errors import (DeviceDisconnected, DeviceError, DeviceNotConnected,
+                            DeviceProtocolError, DeviceTimeout)
+from devices.protocols import Frame, FrameMetadata
+from devices.validation import reject_unknown_settings, require_finite, validate_roi
+
+log = logging.getLogger(__name__)
+
+DEFAULT_EXTENSIONS = (".cr2", ".cr3", ".nef", ".arw", ".dng", ".raf", ".orf", ".rw2", ".pef")
+
+
+def decode_raw_half_size(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
+    """Decode a RAW file to a half-size linear grayscale image (see the module docstring).
+
+    Returns
+    -------
+    image
+        ``uint16`` (rows // 2, cols // 2): black-subtracted mean of each 2 × 2 CFA block.
+    info
+        ``cfa_pattern`` (e.g. ``"RGGB"``), ``black_levels``, ``white_level``, ``raw_shape``
+        and ``exposure_s`` (from EXIF; 0.0 when the file has none).
+
+    Raises
+    ------
+    rawpy.LibRawError
+        When LibRaw cannot read or unpack the file.
+    ValueError
+        When the file holds no single-plane CFA image (e.g. a linear DNG).
+    """
+    with rawpy.imread(str(path)) as raw:
+        visible = raw.raw_image_visible
+        if visible.ndim != 2 or visible.shape[0] < 2 or visible.shape[1] < 2:
+            raise ValueError(f"no CFA raw image (raw data of shape {visible.shape})")
+        rows, cols = visible.shape[0] // 2 * 2, visible.shape[1] // 2 * 2
+        black_levels = np.asarray(raw.black_level_per_channel, dtype=np.int32)
+        black = black_levels[raw.raw_colors_visible[:rows, :cols]]
+        signal = np.clip(visible[:rows, :cols].astype(np.int32) - black, 0, None)
+        block_sums = signal.reshape(rows // 2, 2, cols // 2, 2).sum(axis=(1, 3))
+        image = ((block_sums + 2) // 4).astype(np.uint16)  # rounded mean of the four
+        colours = raw.color_desc.decode("ascii", "replace")
+        info = {"cfa_pattern": "".join(colours[i] for i in raw.raw_pattern.flat)
+                if raw.raw_pattern is not None else None,
+                "black_levels": black_levels.tolist(), "white_level": int(raw.white_level),
+                "raw_shape": list(visible.shape), "exposure_s": float(raw.other.shutter_speed)}
+    return image, info
+
+
+def _libraw_reason(exc: Exception) -> str:
+    reason = exc.args[0] if exc.args else type(exc).__name__
+    text = reason.decode("utf-8", "replace") if isinstance(reason, bytes) else str(reason)
+    return f"{type(exc).__name__}: {text}"
+
+
+class RawFolderCamera(BaseDevice):
+    """Frames from the RAW files a tethered DSLR drops into the folder ``url``.
+
+    Settings: ``extensions`` (default: common RAW formats), ``poll_interval_s`` (default 0.2),
+    ``width``, ``height`` (expected half-size image, until the first file tells).
+
+    Files already in the folder at `connect` are ignored. A new file is taken once its size and
+    modification time are unchanged over two polls (the camera has finished writing), and
+    queued; `snap` returns the oldest queued file, waiting for one if there is none. Snapping
+    and streaming share the queue. Exposure is set on the camera body; `exposure_s` reports the
+    EXIF exposure time of the last file.
+    """
+
+    plugin_name = "raw-folder-camera"
+    kind = "camera"
+    known_settings = frozenset({"extensions", "poll_interval_s", "width", "height"})
+
+    def __init__(self, url: str = "", **settings: Any):
+        reject_unknown_settings(self.plugin_name, settings, self.known_settings)
+        super().__init__(url, **settings)
+        extensions = settings.get("extensions", DEFAULT_EXTENSIONS)
+        if isinstance(extensions, str):
+            raise ValueError(f"raw-folder-camera: extensions must be a list, got {extensions!r}")
+        self._extensions = tuple(e.lower() if e.startswith(".") else f".{e.lower()}"
+                                 for e in extensions)
+        self._poll_s = require_finite("poll_interval_s", settings.get("poll_interval_s", 0.2))
+        if self._poll_s <= 0:
+            raise ValueError(f"raw-folder-camera: poll_interval_s must be positive, "
+                             f"got {self._poll_s!r}")
+        self.folder = Path(url).expanduser()
+        self._shape = (int(settings.get("height", 0)), int(settings.get("width", 0)))
+        self._roi: tuple[int, int, int, int] | None = None
+        self._exposure_s = 0.0
+        self._frame_index = 0
+        self._files: queue.Queue[Path] = queue.Queue()
+        self._folder_error: DeviceError | None = None
+        self._poll_thread: threading.Thread | None = None
+        self._poll_stop = threading.Event()
+        self._stream_thread: threading.Thread | None = None
+        self._stream_stop = threading.Event()
+        self.last_error: DeviceError | None = None
+
+    # -- connection --------------------------------------------------------------------------
+    def _open(self) -> None:
+        if not self.folder.is_dir():
+            raise DeviceNotConnected(f"raw-folder-camera: folder {str(self.folder)!r} does not "
+                                     "exist (is the tethering software writing there?)",
+                                     port=self.url)
+        present = {entry.name for entry in os.scandir(self.folder)}
+        self._files, self._folder_error, self._frame_index = queue.Queue(), None, 0
+        self._poll_stop.clear()
+        self._poll_thread = threading.Thread(target=self._poll_loop, args=(present,),
+                                             name="raw-folder-poll", daemon=True)
+        self._poll_thread.start()
+
+    def _close(self) -> None:
+        self.stop_stream()
+        self._poll_stop.set()
+        if self._poll_thread is not None:
+            self._poll_thread.join()
+            self._poll_thread = None
+
+    def _poll_loop(self, taken: set[str]) -> None:
+        candidates: dict[str, tuple[int, int]] = {}
+        while not self._poll_stop.wait(self._poll_s):
+            try:
+                entries = sorted(os.scandir(self.folder), key=lambda e: e.name)
+            except OSError as exc:
+                self._folder_error = DeviceDisconnected(
+                    f"raw-folder-camera: folder {str(self.folder)!r} became unreadable ({exc})",
+                    port=self.url)
+                continue
+            self._folder_error = None
+            for entry in entries:
+                if entry.name in taken or not entry.name.lower().endswith(self._extensions):
+                    continue
+                try:
+                    stat = entry.stat()
+                except OSError:  # deleted between listing and stat
+                    continue
+                signature = (stat.st_size, stat.st_mtime_ns)
+                if stat.st_size > 0 and candidates.get(entry.name) == signature:
+                    taken.add(entry.name)
+                    del candidates[entry.name]
+                    self._files.put(Path(entry.path))
+                else:
+                    candidates[entry.name] = signature
+
+    def identify(self) -> str:
+        return f"RAW folder camera watching {str(self.folder)!r} ({', '.join(self._extensions)})"
+
+    def state(self) -> dict[str, Any]:
+        return {"connected": self.connected, "folder": str(self.folder),
+                "queued_files": self._files.qsize(), "frames": self._frame_index,
+                "sensor_shape": list(self._shape), "streaming": self.streaming,
+                "last_error": None if self.last_error is None else str(self.last_error)}
+
+    # -- settings ----------------------------------------------------------------------------
+    @property
+    def sensor_shape(self) -> tuple[int, int]:
+        """(rows, cols) of the half-size image; (0, 0) until known."""
+        return self._shape
+
+    @property
+    def exposure_s(self) -> float:
+        """EXIF exposure time of the last file (s); 0.0 before the first or when absent."""
+        return self._exposure_s
+
+    def set_exposure(self, exposure_s: float) -> None:
+        """Not possible: the exposure is set on the DSLR itself."""
+        raise DeviceProtocolError("raw-folder-camera: set the exposure on the camera body; it is "
+                                  "read from each file's EXIF data", port=self.url,
+                                  command=f"set_exposure({exposure_s!r})")
+
+    @property
+    def roi(self) -> tuple[int, int, int, int] | None:
+        return self._roi
+
+    def set_roi(self, roi: tuple[int, int, int, int] | None) -> None:
+        """Crop frames to (x, y, width, height) in half-size pixels."""
+        if roi is not None and self._shape == (0, 0):
+            raise ValueError("raw-folder-camera: image size unknown before the first file; "
+                             "set width and height in the profile to choose an ROI earlier")
+        self._roi = validate_roi(roi, self._shape)
+
+    # -- acquisition -------------------------------------------------------------------------
+    def snap(self, timeout_s: float = 10.0) -> Frame:
+        """Decode the next new RAW file, waiting up to ``timeout_s`` for one to appear.
+
+        Raises
+        ------
+        DeviceTimeout
+            No new file within ``timeout_s``.
+        DeviceProtocolError
+            The file is not a RAW file LibRaw can decode (names the file and LibRaw's reason).
+        """
+        self._require_connected("snap")
+        try:
+            path = self._files.get(timeout=timeout_s)
+        except queue.Empty:
+            if self._folder_error is not None:
+                raise self._folder_error from None
+            raise DeviceTimeout(f"raw-folder-camera: no new RAW file "
+                                f"({', '.join(self._extensions)}) appeared in "
+                                f"{str(self.folder)!r} within {timeout_s} s",
+                                port=self.url, command="snap") from None
+        return self._decode(path)
+
+    def _decode(self, path: Path) -> Frame:
+        try:
+            image, info = decode_raw_half_size(path)
+            timestamp_s = path.stat().st_mtime
+        except (rawpy.LibRawError, ValueError, OSError) as exc:
+            reason = _libraw_reason(exc) if isinstance(exc, rawpy.LibRawError) else str(exc)
+            raise DeviceProtocolError(f"raw-folder-camera: cannot decode RAW file {str(path)!r}: "
+                                      f"{reason}", port=self.url) from None
+        self._shape = image.shape
+        self._exposure_s = info["exposure_s"]
+        roi = self._roi
+        if roi is not None:
+            x, y, width, height = roi
+            if x + width > image.shape[1] or y + height > image.shape[0]:
+                raise DeviceProtocolError(f"raw-folder-camera: ROI {roi} does not fit "
+                                          f"{str(path)!r} ({image.shape[1]}×{image.shape[0]})",
+                                          port=self.url)
+            image = np.ascontiguousarray(image[y:y + height, x:x + width])
+        index, self._frame_index = self._frame_index, self._frame_index + 1
+        meta = FrameMetadata(frame_index=index, timestamp_s=timestamp_s,
+                             exposure_s=self._exposure_s, roi=roi,
+                             extra={"file": str(path), **info})
+        return Frame(image, meta)
+
+    @property
+    def streaming(self) -> bool:
+        return self._stream_thread is not None and self._stream_thread.is_alive()
+
+    def start_stream(self, on_frame: Callable[[Frame], None],
+                     on_error: Callable[[DeviceError], None] | None = None) -> None:
+        """Decode every new file on a thread and call ``on_frame`` with it, until `stop_stream`.
+
+        A file that cannot be decoded is logged and passed to ``on_error``; the stream goes on
+        with the next file.
+        """
+        self._require_connected("start_stream")
+        if self.streaming:
+            raise RuntimeError("raw-folder-camera is already streaming; call stop_stream() first")
+        self._stream_stop.clear()
+        self._stream_thread = threading.Thread(target=self._stream_loop,
+                                               args=(on_frame, on_error),
+                                               name="raw-folder-stream", daemon=True)
+        self._stream_thread.start()
+
+    def stop_stream(self) -> None:
+        thread = self._stream_thread
+        if thread is None:
+            return
+        self._stream_stop.set()
+        if thread is not threading.current_thread():
+            thread.join()
+        self._stream_thread = None
+
+    def _stream_loop(self, on_frame: Callable[[Frame], None],
+                     on_error: Callable[[DeviceError], None] | None) -> None:
+        while not self._stream_stop.is_set():
+            try:
+                path = self._files.get(timeout=min(self._poll_s, 0.1))
+            except queue.Empty:
+                continue
+            try:
+                frame = self._decode(path)
+            except DeviceError as exc:
+                self.last_error = exc
+                log.error("%s; going on with the next file", exc)
+                if on_error is not None:
+                    on_error(exc)
+                continue
+            try:
+                on_frame(frame)
+            except Exception:  # a failing consumer must not kill the decoding thread silently
+                log.exception("raw-folder-camera: frame callback failed")

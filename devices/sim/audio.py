@@ -1,0 +1,171 @@
+"""Simulated audio output: renders blocks at real-time pace into a ring buffer.
+
+Nothing is played; the rendered signal stays available through `SimAudioOut.recent_samples`,
+so a simulated ripple tank can be driven by exactly what a sound card would have played.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from devices.audio.checks import play_silence_test
+from devices.protocols import RenderCallback
+from devices.sim.scene import SceneDevice
+from devices.validation import require_finite
+
+log = logging.getLogger(__name__)
+
+
+class SimAudioOut(SceneDevice):
+    """Audio output that calls ``render(out)`` once per block, paced by the wall clock.
+
+    Settings: ``samplerate`` (default 48000), ``channels`` (default 2), ``history_s``
+    (seconds kept for `recent_samples`, default 2).
+
+    Block ``k`` must be rendered before ``start + (k + 1) · blocksize / samplerate``, the time a
+    sound card with one block of buffering would need it; a later block counts as an underflow
+    and the schedule restarts from that moment (the card would have played silence).
+    """
+
+    plugin_name = "sim-audio"
+    kind = "audio_out"
+    known_settings = frozenset({"samplerate", "channels", "history_s"})
+
+    def __init__(self, url: str = "sim://ripple-tank", **settings: Any):
+        super().__init__(url, **settings)
+        self._samplerate = int(settings.get("samplerate", 48000))
+        self._channels = int(settings.get("channels", 2))
+        if self._samplerate < 1 or self._channels < 1:
+            raise ValueError(f"sim-audio: samplerate and channels must be positive, got "
+                             f"{self._samplerate!r} Hz, {self._channels!r} channels")
+        history_s = require_finite("history_s", settings.get("history_s", 2.0))
+        self._history = np.zeros((max(int(history_s * self._samplerate), 1), self._channels),
+                                 dtype=np.float32)
+        self._history_lock = threading.Lock()
+        self._written = 0          # frames rendered since start
+        self._underflows = 0
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def _open(self) -> None:
+        self._attach_scene()
+
+    def _close(self) -> None:
+        self.stop()
+        super()._close()
+
+    @property
+    def samplerate(self) -> int:
+        return self._samplerate
+
+    @property
+    def channels(self) -> int:
+        return self._channels
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def underflows(self) -> int:
+        return self._underflows
+
+    @property
+    def frames_rendered(self) -> int:
+        """Sample frames rendered since the last `start`."""
+        return self._written
+
+    @property
+    def error(self) -> BaseException | None:
+        """The exception that stopped the last stream, if its render callback raised."""
+        return self._error
+
+    def start(self, render: RenderCallback, blocksize: int = 256) -> None:
+        """Call ``render(out)`` from an audio thread for every block until `stop`."""
+        self._require_connected("start")
+        if self.running:
+            raise RuntimeError("sim-audio is already running; call stop() first")
+        if int(blocksize) < 1:
+            raise ValueError(f"blocksize must be a positive number of frames, got {blocksize!r}")
+        with self._history_lock:
+            self._history.fill(0.0)
+            self._written = 0
+        self._underflows, self._error = 0, None
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, args=(render, int(blocksize)),
+                                        name="sim-audio", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        thread = self._thread
+        if thread is None:
+            return
+        self._stop.set()
+        if thread is not threading.current_thread():
+            thread.join()
+        self._thread = None
+
+    def _run(self, render: RenderCallback, blocksize: int) -> None:
+        block = np.zeros((blocksize, self._channels), dtype=np.float32)
+        period = blocksize / self._samplerate
+        deadline = time.monotonic() + period
+        while not self._stop.is_set():
+            block.fill(0.0)
+            try:
+                render(block)
+            except Exception as exc:  # like a sound card callback error: the stream ends
+                log.exception("sim-audio: render callback failed; stream stopped")
+                self._error = exc
+                return
+            self._store(block)
+            now = time.monotonic()
+            if now > deadline:
+                self._underflows += 1
+                deadline = now
+            else:
+                self._stop.wait(deadline - now)
+            deadline += period
+
+    def _store(self, block: np.ndarray) -> None:
+        size = len(self._history)
+        kept = block[-size:]  # of a block longer than the history only its end survives
+        with self._history_lock:
+            start = (self._written + len(block) - len(kept)) % size
+            first = min(len(kept), size - start)
+            self._history[start:start + first] = kept[:first]
+            self._history[:len(kept) - first] = kept[first:]
+            self._written += len(block)
+
+    def recent_samples(self, n: int) -> np.ndarray:
+        """The last ``n`` rendered frames (fewer if fewer were rendered), oldest first.
+
+        Returns
+        -------
+        numpy.ndarray
+            float32 array of shape (min(n, available), channels); a copy.
+        """
+        size = len(self._history)
+        if n < 0 or n > size:
+            raise ValueError(f"n must be in 0 … {size} (history_s × samplerate), got {n!r}")
+        with self._history_lock:
+            count = min(n, self._written)
+            end = self._written % size
+            indices = np.arange(end - count, end) % size
+            return self._history[indices].copy()
+
+    def identify(self) -> str:
+        return f"Simulated audio out, {self._channels} ch at {self._samplerate} Hz ({self.url})"
+
+    def self_test(self) -> dict[str, Any]:
+        """Play a few blocks of silence and check the render callback was called."""
+        return {"identify": self.identify(), **play_silence_test(self), "state": self.state()}
+
+    def state(self) -> dict[str, Any]:
+        return {"connected": self.connected, "running": self.running,
+                "underflows": self._underflows, "frames_rendered": self._written,
+                "error": None if self._error is None else repr(self._error)}
