@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QBrush, QColor
-from PySide6.QtWidgets import (QHBoxLayout, QHeaderView, QPushButton, QTreeWidget,
+from PySide6.QtWidgets import (QHBoxLayout, QHeaderView, QLabel, QPushButton, QTreeWidget,
                                QTreeWidgetItem, QVBoxLayout, QWidget)
 
 from devices.profile import ROLES
@@ -38,6 +38,11 @@ class DevicePanel(QWidget):
             self.role_items[role] = item
         self._fill_plugins()
         self.roles_root.setExpanded(True)
+        self.plugins_root.setExpanded(True)
+        self.details = QLabel("Select a role to see its device.")
+        self.details.setWordWrap(True)
+        self.details.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.details.setStyleSheet("color: #333; padding: 2px;")
         self.reconnect_button = QPushButton("Reconnect")
         self.reconnect_all_button = QPushButton("Reconnect all")
         self.check_button = QPushButton("Self-test")
@@ -49,7 +54,8 @@ class DevicePanel(QWidget):
             buttons.addWidget(button)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(2, 2, 2, 2)
-        layout.addWidget(self.tree)
+        layout.addWidget(self.tree, 1)
+        layout.addWidget(self.details)
         layout.addLayout(buttons)
         context.devices.changed.connect(self.refresh)
         self.tree.currentItemChanged.connect(lambda *_: self._update_buttons())
@@ -93,9 +99,31 @@ class DevicePanel(QWidget):
     def _update_buttons(self) -> None:
         role = self.selected_role()
         slot = self.context.devices.slot(role) if role else None
+        self._show_details(slot)
         configured = slot is not None and slot.config is not None
         self.reconnect_button.setEnabled(configured and slot.state != "connecting")
         self.check_button.setEnabled(slot is not None and slot.state == "connected")
+
+    def _show_details(self, slot) -> None:
+        item = self.tree.currentItem()
+        if slot is None:
+            plugin = self.context.plugins.get(item.text(0)) if item is not None else None
+            if plugin is not None:
+                self.details.setText(f"{plugin.name}: {plugin.error}" if not plugin.ok else
+                                     f"{plugin.name} ({plugin.kind}) from {plugin.target}, "
+                                     f"fills {', '.join(plugin.roles)}")
+            else:
+                self.details.setText("Select a role to see its device.")
+            return
+        if slot.config is None:
+            self.details.setText(f"{ROLE_LABELS[slot.role]}: not in this profile.")
+            return
+        text = f"<b>{ROLE_LABELS[slot.role]}</b>: {slot.config.plugin} at {slot.config.url} — {slot.state}"
+        if slot.identity:
+            text += f"<br>{slot.identity}"
+        if slot.error:
+            text += f"<br><span style='color:{STATE_COLOURS['error']}'>{slot.error}</span>"
+        self.details.setText(text)
 
     def reconnect_selected(self) -> None:
         role = self.selected_role()
