@@ -70,3 +70,14 @@ def shared_dir() -> Path:
     if not SHARED_DIR.is_dir():
         pytest.fail(f"shared data folder {SHARED_DIR} is missing (it sits beside the checkout)")
     return SHARED_DIR
+
+
+@pytest.fixture(autouse=True)
+def real_x_server_for_xvfb_tests(request):
+    """Tests marked ``xvfb`` need Qt on a real X server; say how to get one instead of crashing."""
+    if request.node.get_closest_marker("xvfb") is None:
+        return
+    platform = os.environ.get("QT_QPA_PLATFORM", "")
+    if not os.environ.get("DISPLAY") or not platform.startswith("xcb"):
+        pytest.fail("this test needs Qt on a real X server (QT_QPA_PLATFORM=xcb and DISPLAY); "
+                    "run it through scripts/test, which starts Xvfb")

@@ -136,7 +136,7 @@ def build_context(profile: DeviceProfile | str | Path | None = None,
     notifier.install_log_handler()
     tasks = TaskManager(parent)
     tasks.task_failed.connect(lambda task, exc, tb: notifier.error(
-        f"{task.name} failed: {exc}", details=tb, source="tasks"))
+        f"{task.name} failed: {type(exc).__name__}: {exc}", details=tb, source="tasks"))
     devices = DeviceController(DeviceManager(profile), tasks, notifier, parent)
     return StudioContext(devices=devices, tasks=tasks, notifier=notifier,
                          settings=studio_settings(), plugins=discover())
