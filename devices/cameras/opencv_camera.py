@@ -19,6 +19,7 @@ import numpy as np
 
 from devices.base import BaseDevice
 from devices.errors import DeviceDisconnected, DeviceError, DeviceNotConnected, DeviceProtocolError
+from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
 from devices.validation import reject_unknown_settings, require_finite, validate_roi
 
@@ -65,8 +66,7 @@ class OpenCVCamera(BaseDevice):
         self._exposure_s = 0.0
         self._roi: tuple[int, int, int, int] | None = None
         self._frame_index = 0
-        self._stream_thread: threading.Thread | None = None
-        self._stream_stop = threading.Event()
+        self._stream = WorkerThread("opencv-camera-stream")
 
     # -- connection --------------------------------------------------------------------------
     def _open(self) -> None:
@@ -210,7 +210,7 @@ class OpenCVCamera(BaseDevice):
 
     @property
     def streaming(self) -> bool:
-        return self._stream_thread is not None and self._stream_thread.is_alive()
+        return self._stream.running
 
     def start_stream(self, on_frame: Callable[[Frame], None],
                      on_error: Callable[[DeviceError], None] | None = None) -> None:
@@ -221,26 +221,16 @@ class OpenCVCamera(BaseDevice):
         self._require_connected("start_stream")
         if self.streaming:
             raise RuntimeError("opencv-camera is already streaming; call stop_stream() first")
-        self._stream_stop.clear()
-        self._stream_thread = threading.Thread(target=self._stream_loop,
-                                               args=(on_frame, on_error),
-                                               name="opencv-camera-stream", daemon=True)
-        self._stream_thread.start()
+        self._stream.start(self._stream_loop, on_frame, on_error)
 
     def stop_stream(self) -> None:
-        thread = self._stream_thread
-        if thread is None:
-            return
-        self._stream_stop.set()
-        if thread is not threading.current_thread():
-            thread.join()
-        self._stream_thread = None
+        self._stream.stop()
 
     def _stream_loop(self, on_frame: Callable[[Frame], None],
                      on_error: Callable[[DeviceError], None] | None) -> None:
         period = 0.0 if self._fps is None else 1.0 / self._fps
         deadline = time.monotonic()
-        while not self._stream_stop.is_set():
+        while not self._stream.stop_event.is_set():
             try:
                 frame = self.snap()
             except DeviceError as exc:
@@ -255,6 +245,6 @@ class OpenCVCamera(BaseDevice):
             deadline += period
             delay = deadline - time.monotonic()
             if delay > 0:
-                self._stream_stop.wait(delay)
+                self._stream.stop_event.wait(delay)
             else:
                 deadline = time.monotonic()

@@ -13,7 +13,6 @@ from __future__ import annotations
 import logging
 import os
 import queue
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import rawpy
 from devices.base import BaseDevice
 from devices.errors import (DeviceDisconnected, DeviceError, DeviceNotConnected,
                             DeviceProtocolError, DeviceTimeout)
+from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
 from devices.validation import reject_unknown_settings, require_finite, validate_roi
 
@@ -110,10 +110,8 @@ class RawFolderCamera(BaseDevice):
         self._frame_index = 0
         self._files: queue.Queue[Path] = queue.Queue()
         self._folder_error: DeviceError | None = None
-        self._poll_thread: threading.Thread | None = None
-        self._poll_stop = threading.Event()
-        self._stream_thread: threading.Thread | None = None
-        self._stream_stop = threading.Event()
+        self._poller = WorkerThread("raw-folder-poll")
+        self._stream = WorkerThread("raw-folder-stream")
         self.last_error: DeviceError | None = None
 
     # -- connection --------------------------------------------------------------------------
@@ -124,21 +122,15 @@ class RawFolderCamera(BaseDevice):
                                      port=self.url)
         present = {entry.name for entry in os.scandir(self.folder)}
         self._files, self._folder_error, self._frame_index = queue.Queue(), None, 0
-        self._poll_stop.clear()
-        self._poll_thread = threading.Thread(target=self._poll_loop, args=(present,),
-                                             name="raw-folder-poll", daemon=True)
-        self._poll_thread.start()
+        self._poller.start(self._poll_loop, present)
 
     def _close(self) -> None:
         self.stop_stream()
-        self._poll_stop.set()
-        if self._poll_thread is not None:
-            self._poll_thread.join()
-            self._poll_thread = None
+        self._poller.stop()
 
     def _poll_loop(self, taken: set[str]) -> None:
         candidates: dict[str, tuple[int, int]] = {}
-        while not self._poll_stop.wait(self._poll_s):
+        while not self._poller.stop_event.wait(self._poll_s):
             try:
                 entries = sorted(os.scandir(self.folder), key=lambda e: e.name)
             except OSError as exc:
@@ -248,7 +240,7 @@ class RawFolderCamera(BaseDevice):
 
     @property
     def streaming(self) -> bool:
-        return self._stream_thread is not None and self._stream_thread.is_alive()
+        return self._stream.running
 
     def start_stream(self, on_frame: Callable[[Frame], None],
                      on_error: Callable[[DeviceError], None] | None = None) -> None:
@@ -260,24 +252,14 @@ class RawFolderCamera(BaseDevice):
         self._require_connected("start_stream")
         if self.streaming:
             raise RuntimeError("raw-folder-camera is already streaming; call stop_stream() first")
-        self._stream_stop.clear()
-        self._stream_thread = threading.Thread(target=self._stream_loop,
-                                               args=(on_frame, on_error),
-                                               name="raw-folder-stream", daemon=True)
-        self._stream_thread.start()
+        self._stream.start(self._stream_loop, on_frame, on_error)
 
     def stop_stream(self) -> None:
-        thread = self._stream_thread
-        if thread is None:
-            return
-        self._stream_stop.set()
-        if thread is not threading.current_thread():
-            thread.join()
-        self._stream_thread = None
+        self._stream.stop()
 
     def _stream_loop(self, on_frame: Callable[[Frame], None],
                      on_error: Callable[[DeviceError], None] | None) -> None:
-        while not self._stream_stop.is_set():
+        while not self._stream.stop_event.is_set():
             try:
                 path = self._files.get(timeout=min(self._poll_s, 0.1))
             except queue.Empty:

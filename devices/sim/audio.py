@@ -14,6 +14,7 @@ import numpy as np
 
 from devices.audio.checks import play_silence_test
 from devices.protocols import RenderCallback
+from devices.worker import WorkerThread
 from devices.sim.scene import SceneDevice
 from devices.validation import require_finite
 
@@ -49,8 +50,7 @@ class SimAudioOut(SceneDevice):
         self._written = 0          # frames rendered since start
         self._underflows = 0
         self._error: BaseException | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._worker = WorkerThread("sim-audio")
 
     def _open(self) -> None:
         self._attach_scene()
@@ -69,7 +69,7 @@ class SimAudioOut(SceneDevice):
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._worker.running
 
     @property
     def underflows(self) -> int:
@@ -96,25 +96,16 @@ class SimAudioOut(SceneDevice):
             self._history.fill(0.0)
             self._written = 0
         self._underflows, self._error = 0, None
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, args=(render, int(blocksize)),
-                                        name="sim-audio", daemon=True)
-        self._thread.start()
+        self._worker.start(self._run, render, int(blocksize))
 
     def stop(self) -> None:
-        thread = self._thread
-        if thread is None:
-            return
-        self._stop.set()
-        if thread is not threading.current_thread():
-            thread.join()
-        self._thread = None
+        self._worker.stop()
 
     def _run(self, render: RenderCallback, blocksize: int) -> None:
         block = np.zeros((blocksize, self._channels), dtype=np.float32)
         period = blocksize / self._samplerate
         deadline = time.monotonic() + period
-        while not self._stop.is_set():
+        while not self._worker.stop_event.is_set():
             block.fill(0.0)
             try:
                 render(block)
@@ -128,7 +119,7 @@ class SimAudioOut(SceneDevice):
                 self._underflows += 1
                 deadline = now
             else:
-                self._stop.wait(deadline - now)
+                self._worker.stop_event.wait(deadline - now)
             deadline += period
 
     def _store(self, block: np.ndarray) -> None:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import SceneDevice, SceneSnapshot
 from devices.validation import require_finite, validate_roi
@@ -155,8 +156,7 @@ class SimCamera(SceneDevice):
         self.set_roi(settings.get("roi"))
         self._frame_index = 0
         self._next_frame_seed = 0
-        self._stream_thread: threading.Thread | None = None
-        self._stream_stop = threading.Event()
+        self._stream = WorkerThread("sim-camera-stream")
 
     # -- settings ----------------------------------------------------------------------------
     @property
@@ -239,31 +239,22 @@ class SimCamera(SceneDevice):
 
     @property
     def streaming(self) -> bool:
-        return self._stream_thread is not None and self._stream_thread.is_alive()
+        return self._stream.running
 
     def start_stream(self, on_frame: Callable[[Frame], None]) -> None:
         """Call ``on_frame`` from a camera thread at ``fps`` frames per second."""
         self._require_connected("start_stream")
         if self.streaming:
             raise RuntimeError("sim-camera is already streaming; call stop_stream() first")
-        self._stream_stop.clear()
-        self._stream_thread = threading.Thread(target=self._stream_loop, args=(on_frame,),
-                                               name="sim-camera-stream", daemon=True)
-        self._stream_thread.start()
+        self._stream.start(self._stream_loop, on_frame)
 
     def stop_stream(self) -> None:
-        thread = self._stream_thread
-        if thread is None:
-            return
-        self._stream_stop.set()
-        if thread is not threading.current_thread():
-            thread.join()
-        self._stream_thread = None
+        self._stream.stop()
 
     def _stream_loop(self, on_frame: Callable[[Frame], None]) -> None:
         period = 1.0 / self.fps
         deadline = time.monotonic()
-        while not self._stream_stop.is_set():
+        while not self._stream.stop_event.is_set():
             try:
                 on_frame(self.snap())
             except Exception:  # a failing consumer must not kill the camera thread silently
@@ -271,6 +262,6 @@ class SimCamera(SceneDevice):
             deadline += period
             delay = deadline - time.monotonic()
             if delay > 0:
-                self._stream_stop.wait(delay)
+                self._stream.stop_event.wait(delay)
             else:
                 deadline = time.monotonic()  # fell behind: carry on at the rate, no burst
