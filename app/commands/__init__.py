@@ -11,12 +11,17 @@ class CommandError(Exception):
     """Bad arguments or files: the CLI prints ``ltstudio: error: <message>`` and exits 2."""
 
 
-#: Modules whose ``register(subparsers)`` adds sub-commands, in help order.
-COMMAND_MODULES = (
-    "app.commands.devices",
-    "app.commands.session",
-    "app.commands.acquire",
-)
+def _command_modules() -> tuple[str, ...]:
+    """Every module of this package: each adds its sub-commands through ``register``."""
+    import pkgutil
+
+    return tuple(f"{__name__}.{info.name}" for info in
+                 sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name)
+                 if not info.name.startswith("_"))
+
+
+#: Modules whose ``register(subparsers)`` adds sub-commands (all modules of this package).
+COMMAND_MODULES = _command_modules()
 
 
 def emit(data: dict[str, Any], as_json: bool, text: Callable[[dict[str, Any]], str]) -> None:

@@ -9,16 +9,9 @@ import pytest
 
 from devices.errors import DeviceNotConnected
 from devices.sim.audio import SimAudioOut
-from devices.sim.scene import reset_scenes
 
 SAMPLERATE = 8000
 
-
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
 
 
 @pytest.fixture

@@ -10,16 +10,10 @@ import pytest
 
 from devices.errors import DeviceNotConnected
 from devices.sim.camera import SimCamera, black_level
-from devices.sim.scene import get_scene, reset_scenes
+from devices.sim.scene import get_scene
 
 ROWS, COLS = 480, 640
 
-
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
 
 
 @pytest.fixture

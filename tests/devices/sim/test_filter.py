@@ -7,14 +7,8 @@ import pytest
 
 from devices.errors import DeviceCancelled, DeviceNotConnected
 from devices.sim.filter import SimFilter
-from devices.sim.scene import get_scene, reset_scenes
+from devices.sim.scene import get_scene
 
-
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
 
 
 @pytest.fixture

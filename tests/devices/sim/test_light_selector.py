@@ -5,14 +5,8 @@ import pytest
 
 from devices.errors import DeviceNotConnected
 from devices.sim.light_selector import SimLightSelector
-from devices.sim.scene import get_scene, reset_scenes
+from devices.sim.scene import get_scene
 
-
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
 
 
 def test_selects_a_source_in_the_scene_and_switches_all_off_on_close():

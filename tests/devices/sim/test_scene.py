@@ -10,12 +10,6 @@ from devices.sim.scene import (RigScene, TurntableMotion, get_scene, part_name, 
                                scene_key)
 
 
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
-
 
 class FakeClock:
     def __init__(self) -> None:

@@ -6,15 +6,9 @@ import math
 import pytest
 
 from devices.errors import DeviceNotConnected
-from devices.sim.scene import get_scene, reset_scenes
+from devices.sim.scene import get_scene
 from devices.sim.sheet_projector import SimSheetProjector
 
-
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
 
 
 @pytest.fixture

@@ -7,17 +7,11 @@ import time
 import pytest
 
 from devices.errors import DeviceCancelled, DeviceDisconnected
-from devices.sim.scene import get_scene, reset_scenes
+from devices.sim.scene import get_scene
 from devices.sim.turntable import SimTurntable
 
 SPEED_DEG_PER_S = 180.0
 
-
-@pytest.fixture(autouse=True)
-def fresh_scenes():
-    reset_scenes()
-    yield
-    reset_scenes()
 
 
 @pytest.fixture
