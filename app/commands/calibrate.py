@@ -1,0 +1,130 @@
+"""``ltstudio calibrate intrinsics IMAGES…`` and ``ltstudio calibrate bench``."""
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.commands import CommandError, emit
+from processing.calibration.errors import CalibrationError
+
+BOARDS = ("chessboard", "charuco", "circles", "acircles")
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("calibrate", help="camera and scanner calibration")
+    sub = parser.add_subparsers(dest="calibrate_command", metavar="SUBCOMMAND", required=True,
+                                parser_class=type(parser))
+    intr = sub.add_parser("intrinsics", help="camera intrinsics from board images (OpenCV)")
+    intr.add_argument("images", nargs="+", type=Path, metavar="IMAGES", help="image files")
+    intr.add_argument("--board", choices=BOARDS, default="chessboard", help="board kind")
+    intr.add_argument("--target", metavar="NAME|FILE", default=None,
+                      help="a target definition (built-in name or TOML) instead of --board …")
+    intr.add_argument("--corners", default="11x6", metavar="COLSxROWS",
+                      help="inner corners (circles: circles) per row × per column")
+    intr.add_argument("--square-mm", type=float, default=25.0,
+                      help="square size / circle spacing, mm")
+    intr.add_argument("--marker-mm", type=float, default=None, help="ChArUco marker size, mm")
+    intr.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco ArUco dictionary")
+    intr.add_argument("--drop-outliers", type=float, default=None, metavar="K",
+                      help="drop views with RMS > K × median RMS and fit again")
+    intr.add_argument("--json", action="store_true", help="print JSON")
+    intr.set_defaults(func=calibrate_intrinsics_command)
+    bench = sub.add_parser("bench", help="time triangulation of whole frames")
+    bench.add_argument("--width", type=int, default=1280)
+    bench.add_argument("--height", type=int, default=960)
+    bench.add_argument("--repeat", type=int, default=5)
+    bench.add_argument("--json", action="store_true", help="print JSON")
+    bench.set_defaults(func=bench_command)
+
+
+def _board_target(args: argparse.Namespace):
+    from processing.calibration.targets import TargetDefinition, load_target
+
+    if args.target:
+        return load_target(args.target)
+    match = re.fullmatch(r"\s*(\d+)\s*[x×X]\s*(\d+)\s*", args.corners)
+    if not match:
+        raise CommandError(f"--corners must look like 11x6, not {args.corners!r}")
+    cols, rows = int(match.group(1)), int(match.group(2))
+    marker = args.marker_mm
+    if args.board == "charuco" and marker is None:
+        marker = 0.75 * args.square_mm
+    return TargetDefinition(name=f"{args.board}-{cols}x{rows}", kind=args.board, rows=rows,
+                            cols=cols, pitch_mm=args.square_mm, marker_mm=marker,
+                            dictionary=args.dictionary if args.board == "charuco" else None)
+
+
+def calibrate_intrinsics_command(args: argparse.Namespace) -> int:
+    from processing.calibration.intrinsics import calibrate_intrinsics, read_views
+
+    try:
+        target = _board_target(args)
+        result = calibrate_intrinsics(read_views(args.images), target,
+                                      outlier_factor=args.drop_outliers)
+    except CalibrationError as exc:
+        raise CommandError(str(exc)) from None
+    data = result.to_json()
+    data["board"] = target.to_json()
+    emit(data, args.json, _intrinsics_text)
+    return 0
+
+
+def _intrinsics_text(data: dict[str, Any]) -> str:
+    width, height = data["image_size"]
+    lines = [f"image size  {width} × {height}",
+             f"views used  {len(data['views_used'])}",
+             f"RMS         {data['rms_px']:.4f} px",
+             f"fx, fy      {data['fx']:.2f}, {data['fy']:.2f} px",
+             f"cx, cy      {data['cx']:.2f}, {data['cy']:.2f} px",
+             "dist        " + " ".join(f"{v:.4f}" for v in data["dist"]) + "  (k1 k2 p1 p2 k3)"]
+    for rejected in data["views_rejected"]:
+        lines.append(f"rejected    {rejected['view']}: {rejected['reason']}")
+    return "\n".join(lines)
+
+
+def bench_command(args: argparse.Namespace) -> int:
+    from processing.calibration.rays import RayField
+    from processing.calibration.sheets import fit_sheet_model
+    from processing.calibration.triangulation import FrameTriangulator
+
+    if args.width < 2 or args.height < 2 or args.repeat < 1:
+        raise CommandError("--width and --height must be ≥ 2 and --repeat ≥ 1")
+    width, height = args.width, args.height
+    vv, uu = np.mgrid[0:height, 0:width].astype(np.float64)
+    # A synthetic calibration: rays fanning from a camera 300 mm in front, thesis-model sheets.
+    focal = 1.5 * width
+    direction = np.stack([-(uu - width / 2) / focal, -(vv - height / 2) / focal,
+                          np.ones_like(uu)], axis=-1)
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    origin = np.array([0.0, 50.0, -300.0]) + direction * (280.0 / direction[..., 2:3])
+    # Every ray meets every sheet inside the volume: the figure is for fully lit frames.
+    rays = RayField(origin, direction, np.zeros((height, width)), np.full((height, width), 2))
+    rng = np.random.default_rng(0)
+    x, y, t = rng.uniform(-60, 60, 4000), rng.uniform(-20, 120, 4000), rng.integers(0, 12, 4000)
+    z = -30 + 5 * t + 0.1 * x + 2e-3 * y ** 2 + 2e-5 * y ** 2 * x + 0.02 * t ** 2 + 1e-3 * y * x
+    model = fit_sheet_model(np.column_stack([x, y, z]), t.astype(np.float64))
+    volume = np.array([[-300.0, -250.0, -100.0], [300.0, 350.0, 150.0]])
+    start = time.perf_counter()
+    triangulator = FrameTriangulator(rays, model, volume)
+    prepare_s = time.perf_counter() - start
+    times = []
+    for _ in range(args.repeat):
+        t_frame = rng.uniform(0, 11, (height, width))
+        start = time.perf_counter()
+        points = triangulator(t_frame)
+        times.append(time.perf_counter() - start)
+    data = {"width": width, "height": height, "pixels": width * height,
+            "prepare_s": prepare_s, "frame_s_median": statistics.median(times),
+            "frame_s_min": min(times), "frame_s": times,
+            "valid_fraction": float(np.isfinite(points[..., 0]).mean()), "model": model.name}
+    emit(data, args.json, lambda d: (
+        f"triangulated {d['width']}×{d['height']} frames of (u, v, t): median "
+        f"{d['frame_s_median']:.3f} s (min {d['frame_s_min']:.3f} s) per frame, "
+        f"{100 * d['valid_fraction']:.1f} % valid; one-off table {d['prepare_s']:.3f} s"))
+    return 0

@@ -1,0 +1,201 @@
+"""The scanner calibration file (``.npz``): rays, sheet model, volume, metadata.
+
+Arrays (``np.load(path, allow_pickle=False)`` reads them):
+
+=====================  ==========================  =========================================
+key                    shape, dtype                meaning
+=====================  ==========================  =========================================
+``format_version``     (), int64                   1
+``ray_origin``         (V, U, 3), float64          a point of each pixel's ray, mm (NaN:
+                                                   uncalibrated pixel)
+``ray_direction``      (V, U, 3), float64          unit direction, away from the camera
+``ray_residual_mm``    (V, U), float64             RMS distance of the pixel's target points
+                                                   from its ray
+``sheet_exponents``    (n_terms, 2), int64         (ix, iy) of each term x^ix · y^iy
+``sheet_coefficients`` (n_terms, T + 1), float64   b: column k multiplies t^(T − k); the
+                                                   model is z = Σ_i (Σ_k b_ik t^(T−k)) x^ix y^iy
+``volume_bounds_mm``   (2, 3), float64             min and max corner of the calibrated volume
+``metadata_json``      (), str                     JSON: camera_resolution [width, height],
+                                                   target, orientations_deg, residuals,
+                                                   sheet_model, created, software_version, …
+=====================  ==========================  =========================================
+
+Writing is atomic (temporary file in the same folder, then ``os.replace``).
+"""
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from processing.calibration.errors import CalibrationError
+from processing.calibration.rays import RayField
+from processing.calibration.sheets import SheetModel
+
+FORMAT_VERSION = 1
+_KEYS = ("format_version", "ray_origin", "ray_direction", "ray_residual_mm",
+         "sheet_exponents", "sheet_coefficients", "volume_bounds_mm", "metadata_json")
+
+
+def software_version() -> str:
+    try:
+        return importlib_metadata.version("light-transport-studio")
+    except importlib_metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def _version_tuple(text: str) -> tuple[int, ...]:
+    parts = []
+    for piece in text.split("+")[0].split("."):
+        digits = "".join(ch for ch in piece if ch.isdigit())
+        parts.append(int(digits) if digits else 0)
+    return tuple(parts)
+
+
+@dataclass
+class ScannerCalibration:
+    """A scanner calibration: rays, sheet model, volume and metadata."""
+
+    rays: RayField
+    sheets: SheetModel
+    volume_bounds_mm: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        """(width, height) px."""
+        height, width = self.rays.shape
+        return (width, height)
+
+
+def save_calibration(path: str | Path, calibration: ScannerCalibration) -> Path:
+    """Write ``calibration`` to ``path`` atomically; returns the path.
+
+    ``metadata`` is completed with ``camera_resolution``, ``sheet_model``, ``created`` and
+    ``software_version``.
+    """
+    path = Path(path)
+    rays = calibration.rays
+    meta = dict(calibration.metadata)
+    meta.update(camera_resolution=list(calibration.resolution),
+                sheet_model=calibration.sheets.name, sheet_t_degree=calibration.sheets.t_degree,
+                software_version=software_version(),
+                created=meta.get("created") or dt.datetime.now(dt.timezone.utc).isoformat())
+    arrays = {
+        "format_version": np.int64(FORMAT_VERSION),
+        "ray_origin": np.asarray(rays.origin, np.float64),
+        "ray_direction": np.asarray(rays.direction, np.float64),
+        "ray_residual_mm": np.asarray(rays.residual_mm, np.float64),
+        "sheet_exponents": np.asarray(calibration.sheets.exponents, np.int64),
+        "sheet_coefficients": np.asarray(calibration.sheets.coefficients, np.float64),
+        "volume_bounds_mm": np.asarray(calibration.volume_bounds_mm, np.float64),
+        "metadata_json": np.str_(json.dumps(meta, default=float)),
+    }
+    _check_arrays(arrays, str(path), None)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            np.savez(stream, **arrays)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _check_arrays(arrays: dict[str, np.ndarray], source: str,
+                  expected_resolution: tuple[int, int] | None) -> dict[str, Any]:
+    def bad(key: str, expected: str, got: Any) -> CalibrationError:
+        return CalibrationError(f"{source}: field {key!r}: expected {expected}, got {got}")
+
+    missing = [k for k in _KEYS if k not in arrays]
+    if missing:
+        raise CalibrationError(f"{source}: not a scanner calibration: missing field(s) "
+                               f"{', '.join(missing)}")
+    version = arrays["format_version"]
+    if version.shape != () or int(version) != FORMAT_VERSION:
+        raise bad("format_version", f"{FORMAT_VERSION}", version.tolist())
+    for key in ("ray_origin", "ray_direction", "ray_residual_mm", "sheet_coefficients",
+                "volume_bounds_mm"):
+        if arrays[key].dtype != np.float64:
+            raise bad(key, "float64", arrays[key].dtype)
+    origin = arrays["ray_origin"]
+    if origin.ndim != 3 or origin.shape[2] != 3:
+        raise bad("ray_origin", "shape (V, U, 3)", origin.shape)
+    if arrays["ray_direction"].shape != origin.shape:
+        raise bad("ray_direction", f"shape {origin.shape}", arrays["ray_direction"].shape)
+    if arrays["ray_residual_mm"].shape != origin.shape[:2]:
+        raise bad("ray_residual_mm", f"shape {origin.shape[:2]}", arrays["ray_residual_mm"].shape)
+    norms = np.linalg.norm(arrays["ray_direction"], axis=-1)
+    finite = np.isfinite(norms)
+    if finite.any() and np.abs(norms[finite] - 1).max() > 1e-6:
+        raise bad("ray_direction", "unit vectors", f"norms up to {norms[finite].max():.6g}")
+    exponents = arrays["sheet_exponents"]
+    if exponents.dtype.kind not in "iu" or exponents.ndim != 2 or exponents.shape[1] != 2:
+        raise bad("sheet_exponents", "integer shape (n_terms, 2)",
+                  f"{exponents.dtype} {exponents.shape}")
+    coefficients = arrays["sheet_coefficients"]
+    if coefficients.ndim != 2 or coefficients.shape[0] != len(exponents):
+        raise bad("sheet_coefficients", f"shape ({len(exponents)}, T + 1)", coefficients.shape)
+    if arrays["volume_bounds_mm"].shape != (2, 3):
+        raise bad("volume_bounds_mm", "shape (2, 3)", arrays["volume_bounds_mm"].shape)
+    text = arrays["metadata_json"]
+    if text.dtype.kind != "U" or text.shape != ():
+        raise bad("metadata_json", "a JSON string", f"{text.dtype} {text.shape}")
+    try:
+        meta = json.loads(str(text))
+    except json.JSONDecodeError as exc:
+        raise bad("metadata_json", "valid JSON", f"error {exc}") from None
+    resolution = [origin.shape[1], origin.shape[0]]
+    if meta.get("camera_resolution", resolution) != resolution:
+        raise bad("metadata_json.camera_resolution", f"{resolution} (the ray arrays)",
+                  meta.get("camera_resolution"))
+    if expected_resolution is not None and tuple(resolution) != tuple(expected_resolution):
+        raise bad("camera_resolution", f"{expected_resolution[0]}×{expected_resolution[1]} "
+                  "(the camera's)", f"{resolution[0]}×{resolution[1]}")
+    written = str(meta.get("software_version", "0"))
+    if _version_tuple(written)[:2] > _version_tuple(software_version())[:2]:
+        raise bad("metadata_json.software_version", f"≤ {software_version()} (this studio)",
+                  f"{written}: update the studio to read it")
+    return meta
+
+
+def load_calibration(path: str | Path, *,
+                     expected_resolution: tuple[int, int] | None = None) -> ScannerCalibration:
+    """Read and check a calibration file (never unpickles).
+
+    Parameters
+    ----------
+    expected_resolution
+        (width, height) the calibration must have (the camera's), or None.
+
+    Raises
+    ------
+    CalibrationError
+        Unreadable file, missing field, wrong shape/dtype/version/resolution — the message
+        names the file, the field and what was expected.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except FileNotFoundError:
+        raise CalibrationError(f"{path}: no such calibration file") from None
+    except (OSError, ValueError) as exc:
+        raise CalibrationError(f"{path}: not a readable .npz calibration ({exc})") from None
+    meta = _check_arrays(arrays, str(path), expected_resolution)
+    rays = RayField(arrays["ray_origin"], arrays["ray_direction"], arrays["ray_residual_mm"],
+                    np.isfinite(arrays["ray_direction"]).all(axis=-1).astype(np.int64) * 2)
+    sheets = SheetModel(arrays["sheet_exponents"].astype(np.int64), arrays["sheet_coefficients"],
+                        str(meta.get("sheet_model", "unknown")))
+    return ScannerCalibration(rays, sheets, arrays["volume_bounds_mm"], meta)

@@ -1,0 +1,1 @@
+"""Calibration target definitions (TOML), read by `processing.calibration.targets`."""
