@@ -75,6 +75,9 @@ def run_gui(profile_path: Path | None = None, screenshot: Path | None = None,
             QTimer.singleShot(300, grab)  # let the last repaint land
 
         def grab():
+            if context.tasks.active:      # work started meanwhile (e.g. a tab's preview)
+                scheduled.clear()
+                return
             screenshot.parent.mkdir(parents=True, exist_ok=True)
             if not window.grab().save(str(screenshot), "PNG"):
                 sys.stderr.write(f"ltstudio: error: cannot write {screenshot}\n")

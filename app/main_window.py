@@ -40,10 +40,12 @@ class MainWindow(QMainWindow):
         self.setCorner(Qt.BottomRightCorner, Qt.RightDockWidgetArea)
         self.docks = {
             "devices": self._dock("Devices", self.device_panel, Qt.LeftDockWidgetArea),
-            "tasks": self._dock("Tasks", self.task_panel, Qt.RightDockWidgetArea),
+            "tasks": self._dock("Tasks", self.task_panel, Qt.BottomDockWidgetArea),
             "notifications": self._dock("Notifications", self.notification_panel,
                                         Qt.BottomDockWidgetArea),
         }
+        # tasks and notifications share the bottom strip; the workspace keeps the full width
+        self.splitDockWidget(self.docks["tasks"], self.docks["notifications"], Qt.Horizontal)
         self._build_menus()
         self.status_label = QLabel()
         self.statusBar().addPermanentWidget(self.status_label)
@@ -97,9 +99,9 @@ class MainWindow(QMainWindow):
         if isinstance(state, QByteArray) and not state.isEmpty():
             self.restoreState(state)
         else:  # first start: give the docks room for their columns
-            self.resizeDocks([self.docks["devices"], self.docks["tasks"]], [470, 290],
+            self.resizeDocks([self.docks["devices"], self.docks["tasks"]], [340, 330],
                              Qt.Horizontal)
-            self.resizeDocks([self.docks["notifications"]], [230], Qt.Vertical)
+            self.resizeDocks([self.docks["notifications"]], [190], Qt.Vertical)
         index = int(settings.value("window/tab", 0)) if self.remember_layout else 0
         if 0 <= index < self.tab_widget.count():
             self.tab_widget.setCurrentIndex(index)

@@ -52,6 +52,26 @@ def describe_devices(devices: Any) -> str:
     return "; ".join(lines) if lines else "sounddevice reports no audio devices at all"
 
 
+def list_output_devices() -> tuple[list[tuple[int, str]], str | None]:
+    """Output devices sounddevice reports as (index, name), and a one-line reason when none.
+
+    Never raises: a missing PortAudio library, a missing package or an empty device list all
+    become the reason (for the Wave-synthesis tab's status line).
+    """
+    try:
+        sd = import_sounddevice("default")
+        devices = sd.query_devices()
+    except DeviceNotConnected as exc:
+        return [], exc.message.removeprefix("sounddevice-audio: ")
+    except Exception as exc:  # PortAudioError and friends: report, do not crash the GUI
+        return [], f"PortAudio cannot list devices ({exc})"
+    outputs = [(int(d["index"]), str(d["name"])) for d in devices
+               if d["max_output_channels"] >= 2]
+    if not outputs:
+        return [], f"no stereo audio output device ({describe_devices(devices)})"
+    return outputs, None
+
+
 class SoundDeviceAudioOut(BaseDevice):
     """PortAudio output stream whose callback calls ``render(out)`` for each block.
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from devices.plans.steps import (
-    Capture, Checkpoint, Home, MoveTurntable, Plan, SetExposure, SetFilter, SetLaser, SetLight,
-    SetSheet, Step, Wait, step_to_json,
+    Capture, Checkpoint, DriveTone, Home, MoveTurntable, Plan, SetExposure, SetFilter, SetLaser,
+    SetLight, SetSheet, Step, Wait, step_to_json,
 )
 
 PlanFactory = Callable[..., Plan]
@@ -206,6 +206,7 @@ class DeviceTiming:
     light_switch_s: float = 0.1
     exposure_s: float = 0.01        # used until the plan sets an exposure
     readout_s: float = 0.005
+    audio_ramp_s: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -249,5 +250,41 @@ def dry_run(plan: Iterable[Step], timing: DeviceTiming = DeviceTiming()) -> Plan
             seconds += exposure + timing.readout_s
         elif isinstance(step, Wait):
             seconds += step.seconds
+        elif isinstance(step, DriveTone):
+            seconds += timing.audio_ramp_s
     return PlanSummary(steps=sum(kinds.values()), captures=kinds["capture"],
                        estimated_s=seconds, kinds=dict(kinds))
+
+
+@register_plan("actuator-characterisation")
+def actuator_characterisation(*, start_hz: float, stop_hz: float, step_hz: float = 1.0,
+                              channel: int = 0, drive: float = 0.05, settle_s: float = 0.8,
+                              exposure_s: float = 0.2) -> Plan:
+    """Resonance profile of an actuator (seed Fig. 5.10): one tone per ``step_hz`` over a band.
+
+    At each frequency the audio output plays a sine of amplitude ``drive`` on ``channel``
+    (0: the x actuator, 1: the y actuator), waits ``settle_s`` for the waves to settle and the
+    camera captures the laser spot's time-averaged trajectory over ``exposure_s``; each frame's
+    metadata carries its frequency, drive and channel for the gain analysis
+    (`processing.waves.characterisation`).
+    """
+    for name, value in (("start_hz", start_hz), ("stop_hz", stop_hz), ("step_hz", step_hz),
+                        ("drive", drive), ("exposure_s", exposure_s)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise PlanError(f"parameter {name!r} must be a number > 0, got {value!r}")
+    if not stop_hz >= start_hz:
+        raise PlanError(f"parameter 'stop_hz' ({stop_hz!r}) must be >= start_hz ({start_hz!r})")
+    if channel not in (0, 1):
+        raise PlanError(f"parameter 'channel' must be 0 (x) or 1 (y), got {channel!r}")
+    if drive > 1:
+        raise PlanError(f"parameter 'drive' must be <= 1 (full scale), got {drive!r}")
+    settle = _non_negative("settle_s", settle_s)
+    count = int(math.floor((stop_hz - start_hz) / step_hz + 1e-9)) + 1
+    yield SetExposure(float(exposure_s))
+    for i in range(count):
+        frequency = round(float(start_hz) + i * float(step_hz), 9)
+        yield DriveTone(channel, frequency, float(drive))
+        yield Wait(settle)
+        yield Capture(label=f"{frequency:g} Hz", metadata={
+            "frequency_hz": frequency, "drive": float(drive), "channel": channel})
+    yield DriveTone(channel, 0.0, 0.0)

@@ -17,8 +17,8 @@ from typing import Any, Literal, Protocol
 
 from devices.errors import DeviceCancelled, DeviceNotConnected, DeviceTimeout
 from devices.plans.steps import (
-    STATE_STEP_TYPES, Capture, Checkpoint, Home, MoveTurntable, SetExposure, SetFilter, SetLaser,
-    SetLight, SetSheet, Step, Wait, step_params, step_roles,
+    STATE_STEP_TYPES, Capture, Checkpoint, DriveTone, Home, MoveTurntable, SetExposure, SetFilter,
+    SetLaser, SetLight, SetSheet, Step, Wait, step_params, step_roles,
 )
 from devices.protocols import Frame
 from devices.status import Status
@@ -110,7 +110,7 @@ class _Cancelled(Exception):
 
 # Order in which a resumed run re-establishes state: settle optics first, move, laser last.
 _RESTORE_ORDER = ("exposure", "light", "filter:light_filter", "filter:camera_filter", "sheet",
-                  "turntable", "laser")
+                  "turntable", "audio", "laser")
 
 
 def _state_key(step: Step) -> str:
@@ -119,7 +119,7 @@ def _state_key(step: Step) -> str:
     if isinstance(step, SetFilter):
         return f"filter:{step.role}"
     return {SetSheet: "sheet", SetLaser: "laser", SetLight: "light",
-            SetExposure: "exposure"}[type(step)]
+            SetExposure: "exposure", DriveTone: "audio"}[type(step)]
 
 
 class PlanRunner:
@@ -158,9 +158,10 @@ class PlanRunner:
         self._executors: dict[type, Callable[[int, Any], None]] = {
             MoveTurntable: self._move_turntable, Home: self._home, SetSheet: self._set_sheet,
             SetLaser: self._set_laser, SetFilter: self._set_filter, SetLight: self._set_light,
-            SetExposure: self._set_exposure, Capture: self._capture, Wait: self._wait,
-            Checkpoint: self._checkpoint,
+            SetExposure: self._set_exposure, DriveTone: self._drive_tone,
+            Capture: self._capture, Wait: self._wait, Checkpoint: self._checkpoint,
         }
+        self._tone_engine: Any = None
 
     # control from any thread
 
@@ -378,6 +379,27 @@ class PlanRunner:
 
     def _set_exposure(self, index: int, step: SetExposure) -> None:
         self.devices["camera"].set_exposure(step.exposure_s)
+
+    def _drive_tone(self, index: int, step: DriveTone) -> None:
+        from devices.audio.engine import MultisineEngine
+
+        audio = self.devices["audio_out"]
+        if step.channel >= audio.channels:
+            raise ValueError(f"DriveTone channel {step.channel} needs a stereo output; "
+                             f"{getattr(audio, 'url', 'audio_out')} has {audio.channels} channel(s)")
+        freqs = [[0.0] for _ in range(audio.channels)]
+        amps = [[0.0] for _ in range(audio.channels)]
+        freqs[step.channel][0], amps[step.channel][0] = step.frequency_hz, step.amplitude
+        engine = self._tone_engine
+        if engine is None or not audio.running:
+            engine = self._tone_engine = MultisineEngine(audio.samplerate,
+                                                         channels=audio.channels,
+                                                         max_terms=1)
+            engine.reset(freqs, amps)
+            engine.fade_in()
+            audio.start(engine)
+        else:
+            engine.set_terms(freqs, amps)
 
     def _capture(self, index: int, step: Capture) -> None:
         camera = self.devices["camera"]

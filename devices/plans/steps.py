@@ -96,6 +96,30 @@ class Capture:
 
 
 @dataclass(frozen=True)
+class DriveTone:
+    """Play one sine of ``frequency_hz`` at ``amplitude`` (of full scale) on audio ``channel``.
+
+    The other channel is silent; amplitude 0 silences the output (the stream keeps running,
+    changes ramp without clicks). The runner's audio engine starts the stream on first use.
+    """
+
+    channel: int
+    frequency_hz: float
+    amplitude: float
+    kind: ClassVar[str] = "drive_tone"
+    role: ClassVar[str | None] = "audio_out"
+
+    def __post_init__(self) -> None:
+        if self.channel not in (0, 1):
+            raise ValueError(f"DriveTone channel must be 0 (left, x) or 1 (right, y), "
+                             f"got {self.channel!r}")
+        if not self.frequency_hz >= 0:
+            raise ValueError(f"DriveTone frequency_hz must be >= 0, got {self.frequency_hz!r}")
+        if not 0 <= self.amplitude <= 1:
+            raise ValueError(f"DriveTone amplitude must be within 0 … 1, got {self.amplitude!r}")
+
+
+@dataclass(frozen=True)
 class Wait:
     """Wait ``seconds`` (settling, dye recovery …); cancel ends the wait at once."""
 
@@ -118,15 +142,15 @@ class Checkpoint:
 
 
 Step = (MoveTurntable | Home | SetSheet | SetLaser | SetFilter | SetLight | SetExposure
-        | Capture | Wait | Checkpoint)
+        | DriveTone | Capture | Wait | Checkpoint)
 Plan = Iterator[Step]
 
 STEP_TYPES: tuple[type, ...] = (MoveTurntable, Home, SetSheet, SetLaser, SetFilter, SetLight,
-                                SetExposure, Capture, Wait, Checkpoint)
+                                SetExposure, DriveTone, Capture, Wait, Checkpoint)
 
 #: Steps whose effect lasts (the device state a resumed plan must re-establish).
 STATE_STEP_TYPES: tuple[type, ...] = (MoveTurntable, Home, SetSheet, SetLaser, SetFilter,
-                                      SetLight, SetExposure)
+                                      SetLight, SetExposure, DriveTone)
 
 
 def step_params(step: Step) -> dict[str, Any]:

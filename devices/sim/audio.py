@@ -1,7 +1,8 @@
 """Simulated audio output: renders blocks at real-time pace into a ring buffer.
 
 Nothing is played; the rendered signal stays available through `SimAudioOut.recent_samples`,
-so a simulated ripple tank can be driven by exactly what a sound card would have played.
+and connecting attaches the output to the virtual ripple tank of its scene
+(`devices.sim.ripple_tank`), which is driven by exactly what a sound card would have played.
 """
 from __future__ import annotations
 
@@ -51,13 +52,25 @@ class SimAudioOut(SceneDevice):
         self._underflows = 0
         self._error: BaseException | None = None
         self._worker = WorkerThread("sim-audio")
+        self._tank = None
 
     def _open(self) -> None:
         self._attach_scene()
+        from devices.sim.ripple_tank import get_tank  # the tank this output drives
+        self._tank = get_tank(self.url)
+        self._tank.attach(self)
 
     def _close(self) -> None:
         self.stop()
+        if self._tank is not None:
+            self._tank.detach(self)
+            self._tank = None
         super()._close()
+
+    @property
+    def history_frames(self) -> int:
+        """How many frames `recent_samples` can return at most."""
+        return len(self._history)
 
     @property
     def samplerate(self) -> int:

@@ -110,6 +110,8 @@ CONNECTIONS: dict[str, Callable[[Path], Connection]] = {
                                             exposure_settable=False),
     "raw-folder-camera": raw_folder_connection,
     "sounddevice-audio": sounddevice_connection,
+    "sim-spot-camera": lambda tmp: Connection("sim://contract", {"width": 64, "height": 48,
+                                                                 "exposure_s": 0.05}),
 }
 
 MISSING_PORT = "/dev/ttyLTS-contract-missing"
@@ -126,6 +128,7 @@ UNREACHABLE: dict[str, Callable[[Path], tuple[str, dict[str, Any]]]] = {
     "opencv-camera": lambda tmp: (str(tmp / "no-camera.avi"), {}),
     "raw-folder-camera": lambda tmp: (str(tmp / "no-such-folder"), {}),
     "sounddevice-audio": lambda tmp: ("no-such-sound-card-LTS", {}),
+    "sim-spot-camera": lambda tmp: ("nosim://rig", {}),
 }
 
 
