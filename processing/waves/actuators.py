@@ -60,6 +60,9 @@ class ActuatorProfile:
     max_rho: float = 0.2                # beyond this the actuator becomes unstable (§5.5.1)
     gain_source: str = ""
     simulation: ResonanceModel | None = None
+    # geometry of the checkerboard preview: square size and its distance from the water
+    checker_pitch_mm: float = 10.0
+    checker_distance_mm: float = 200.0
     path: Path | None = field(default=None, compare=False)
 
     @property
@@ -95,6 +98,8 @@ class ActuatorProfile:
                      "frequency_hz": [float(v) for v in self.gain_frequency_hz],
                      "gain_m_per_unit": [float(v) for v in self.gain_m_per_unit]},
         }
+        data["display"] = {"checker_pitch_mm": self.checker_pitch_mm,
+                           "checker_distance_mm": self.checker_distance_mm}
         if self.simulation is not None:
             data["simulation"] = {"resonance_hz": self.simulation.resonance_hz,
                                   "quality": self.simulation.quality,
@@ -200,6 +205,9 @@ def parse_actuator(data: dict[str, Any], *, source: str | Path = "actuator profi
                                     number(need(sim, "quality", "simulation"), "simulation.quality"),
                                     number(need(sim, "peak_gain_m_per_unit", "simulation"),
                                            "simulation.peak_gain_m_per_unit"))
+    display = data.get("display", {})
+    if not isinstance(display, dict):
+        raise ActuatorProfileError(f"{src}: [display] must be a table")
     key = actuator.get("key", Path(src).stem)
     return ActuatorProfile(
         key=str(key), name=str(actuator.get("name", key)), band_hz=(low, high),
@@ -211,6 +219,9 @@ def parse_actuator(data: dict[str, Any], *, source: str | Path = "actuator profi
         max_drive=number(actuator.get("max_drive", 1.0), "actuator.max_drive"),
         max_rho=number(actuator.get("max_rho", 0.2), "actuator.max_rho"),
         gain_source=str(gain.get("source", "")), simulation=simulation,
+        checker_pitch_mm=number(display.get("checker_pitch_mm", 10.0), "display.checker_pitch_mm"),
+        checker_distance_mm=number(display.get("checker_distance_mm", 200.0),
+                                   "display.checker_distance_mm"),
         path=Path(source) if isinstance(source, Path) else None)
 
 

@@ -40,12 +40,15 @@ class Preview:
 
 
 def compute_preview(plan: SynthesisPlan, *, seconds: float = 4.0, points: int = 40000,
-                    bins: int = 120, view_angle_rad: float = math.radians(30.0)) -> Preview:
+                    bins: int = 120, view_angle_rad: float = math.radians(30.0),
+                    checker_pitch_mm: float = 10.0,
+                    checker_distance_mm: float = 200.0) -> Preview:
     """Predicted PDFs per axis, slopes of the synthesized height field, highlight, checkerboard.
 
     The height field of Eq. A.19 is sampled at the origin over ``seconds`` (``points``
     instants); its reflection angles give the histograms (Fig. 5.8), the trajectory image
-    (Fig. 5.12) and the blur of the checkerboard (Fig. 5.14/5.15).
+    (Fig. 5.12) and the blur of a checkerboard of ``checker_pitch_mm`` squares
+    ``checker_distance_mm`` from the water (Fig. 5.14/5.15).
     """
     t = np.linspace(0.0, seconds, points, endpoint=False)
     sx, sy = surface_slopes(plan, t)
@@ -71,7 +74,8 @@ def compute_preview(plan: SynthesisPlan, *, seconds: float = 4.0, points: int = 
         elliptical_gaussian_image(plan.x.sigma_rad, plan.y.sigma_rad,
                                   half_range_rad=highlight_half),
         _trajectory(dx, dy, highlight_half), highlight_half,
-        checkerboard_reflection(dx, dy, fresnel=1.0), fresnel)
+        checkerboard_reflection(dx, dy, fresnel=1.0, pitch_mm=checker_pitch_mm,
+                                target_distance_mm=checker_distance_mm), fresnel)
 
 
 def _trajectory(dx: np.ndarray, dy: np.ndarray, half: float, bins: int = 96) -> np.ndarray:

@@ -486,8 +486,10 @@ class WavesTab(WorkflowTab):
             self._preview_dirty = True
             return
         plan = self.playable_plan()
-        task = self.context.tasks.submit(compute_preview, plan, name="Wave preview",
-                                         start=False)
+        task = self.context.tasks.submit(
+            compute_preview, plan, name="Wave preview", start=False,
+            checker_pitch_mm=self.actuator.checker_pitch_mm,
+            checker_distance_mm=self.actuator.checker_distance_mm)
         task.returned.connect(self._show_preview)
         task.finished.connect(self._preview_finished)
         self._preview_task = task
