@@ -29,6 +29,7 @@ from processing.waves.actuators import (
     ActuatorProfile, ActuatorProfileError, actuator_names, load_actuator, save_actuator,
 )
 from processing.waves.characterisation import gain_table
+from processing.io.memory import MemorySink
 from processing.waves.preview import Preview, compute_preview
 from processing.waves.synthesis import SynthesisPlan, frequency_verdict, plan_synthesis
 from widgets.common.workflow_tab import WorkflowTab
@@ -44,35 +45,6 @@ PRESET_FORMAT = 1
 def user_actuator_dir() -> Path:
     base = QStandardPaths.writableLocation(QStandardPaths.AppConfigLocation)
     return Path(base or Path.home() / ".config" / "ltstudio") / "actuators"
-
-
-class FrameCollector:
-    """In-memory session sink for a plan whose frames are analysed right after the run."""
-
-    def __init__(self) -> None:
-        self.images: list[np.ndarray] = []
-        self.metadata: list[dict[str, Any]] = []
-
-    @property
-    def frames_written(self) -> int:
-        return len(self.images)
-
-    def append_frame(self, image, *, step_index: int, metadata) -> int:
-        self.images.append(np.asarray(image))
-        self.metadata.append(dict(metadata))
-        return len(self.images) - 1
-
-    def log_step(self, step_index, kind, params=None) -> None:
-        pass
-
-    def finish(self, steps: int) -> None:
-        pass
-
-    def flush(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 def write_preset(path: Path, data: dict[str, Any]) -> None:
@@ -714,7 +686,7 @@ class WavesTab(WorkflowTab):
                            "step_hz": step_hz, "channel": self.char_channel.currentIndex(),
                            "settle_s": settle_s}}
         steps = list(make_plan(spec))
-        collector = FrameCollector()
+        collector = MemorySink()
         target = Path(output) if output else user_actuator_dir() / f"{self.actuator.key}.toml"
         actuator = self.actuator
         plan_task = submit_plan(self.context, steps, name="Actuator characterisation",
