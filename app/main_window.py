@@ -49,10 +49,10 @@ class MainWindow(QMainWindow):
         self._build_menus()
         self.status_label = QLabel()
         self.statusBar().addPermanentWidget(self.status_label)
-        context.tasks.task_added.connect(lambda _t: self._update_status())
-        context.tasks.task_finished.connect(lambda _t: self._update_status())
-        context.notifier.posted.connect(
-            lambda n: self.statusBar().showMessage(n.message, 8000) if n.level != "info" else None)
+        # bound methods, not lambdas: Qt drops the connections when the window is destroyed
+        context.tasks.task_added.connect(self._update_status)
+        context.tasks.task_finished.connect(self._update_status)
+        context.notifier.posted.connect(self._show_notification)
         self._update_status()
         self.restore_settings()
 
@@ -82,7 +82,11 @@ class MainWindow(QMainWindow):
             f"Light Transport Studio {__version__}\nProfile: {self.context.devices.profile.source}"))
         help_menu.addAction(about)
 
-    def _update_status(self) -> None:
+    def _show_notification(self, notification) -> None:
+        if notification.level != "info":
+            self.statusBar().showMessage(notification.message, 8000)
+
+    def _update_status(self, _task=None) -> None:
         running = len(self.context.tasks.active)
         self.status_label.setText(f"{running} task{'s' if running != 1 else ''} running"
                                   if running else "idle")

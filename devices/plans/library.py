@@ -188,6 +188,40 @@ def count(*, n: int, exposure_s: float | None = None, interval_s: float = 0.0) -
         yield Capture(label=f"frame {index}")
 
 
+@register_plan("calibration_captures")
+def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[float] | float = (0.0,),
+                         target_light: str = "room", exposure_s: float | None = None) -> Plan:
+    """Captures for the scanner calibration (seed §3.4.2), per turntable angle: the target
+    under ``target_light`` with the laser off, then ``sheets`` sheets spread evenly over
+    0 … ``sheet_count`` − 1 with the light off and the laser on."""
+    sheets = _positive_int("sheets", sheets)
+    sheet_count = _positive_int("sheet_count", sheet_count)
+    if sheets > sheet_count:
+        raise PlanError(f"parameter 'sheets' ({sheets}) exceeds 'sheet_count' ({sheet_count})")
+    if not isinstance(target_light, str) or not target_light:
+        raise PlanError(f"parameter 'target_light' must be a light source name, "
+                        f"got {target_light!r}")
+    angles = _angles(angles_rad)
+    exposure = _optional_exposure(exposure_s)
+    indices = ([0] if sheets == 1 else
+               [round(k * (sheet_count - 1) / (sheets - 1)) for k in range(sheets)])
+    if exposure is not None:
+        yield SetExposure(exposure)
+    for angle_index, angle in enumerate(angles):
+        yield MoveTurntable(angle)
+        yield SetLaser(False)
+        yield SetLight(target_light)
+        yield Capture(label="target", metadata={"angle_index": angle_index, "role": "target"})
+        yield SetLight(None)
+        yield SetLaser(True)
+        for index in indices:
+            yield SetSheet(index)
+            yield Capture(label=f"sheet {index}",
+                          metadata={"angle_index": angle_index, "role": "sheet"})
+        yield SetLaser(False)
+        yield Checkpoint(f"angle {angle_index} done")
+
+
 # --- dry run ----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)

@@ -1,10 +1,18 @@
-"""Simulated camera of the virtual rig, rendering a test pattern of the scene.
+"""Simulated camera of the virtual rig: frames rendered by the physical FIRS renderer.
 
-The pattern (until the rig issue brings the physically based renderer, behind the same
-`render_frame`): a faint grid on a dim background; when the laser is on, a bright vertical
-stripe (the light sheet), slightly curved like a sheet refracted at the tank wall, whose column
-follows ``t / sheet_count``; and a dark elliptic "object" whose position and width follow the
-turntable angle and which hides the stripe where it stands.
+A frame shows what the rig scene holds at the moment of exposure — the mounted object or
+calibration target at the turntable angle, the laser sheet at the galvo angle (when the laser
+is on), room light (when the light selector's ``room`` source is on) — rendered by
+`processing.rig.render.RigRenderer` (refraction at the tank wall, shadows, Beer–Lambert,
+fluorescence, optional artifacts) with Poisson shot noise, read noise and 12/14-bit
+quantisation.
+
+Scene settings (the rig configuration, stored with a session's profile so that a resumed
+session renders the same scene): ``rig`` (rig TOML file path or inline table, default
+``resources/rigs/default.toml``), ``object`` (built-in shape name or mesh file), ``size_mm``,
+``mode`` ("surface" or "volume"), ``artifacts`` (list), ``target`` ("dots"/"chessboard":
+the calibration target is mounted instead of the object). They are applied to the scene at
+`SimCamera.connect`.
 
 Determinism: a frame's noise is drawn from ``numpy.random.default_rng([seed, frame_seed])``,
 where ``seed`` is the camera setting and ``frame_seed`` is, by default, the frame index (0 for
@@ -15,68 +23,24 @@ bit-identical image, so an acquisition resumed after a crash can reproduce its f
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
-from devices.sim.scene import SceneDevice, SceneSnapshot
+from devices.sim.scene import SceneDevice, SceneSnapshot, setup_from_settings
 from devices.validation import require_finite, validate_roi
+from devices.worker import WorkerThread
+from processing.optics.sensor import SUPPORTED_BIT_DEPTHS, SensorModel
+from processing.rig.render import shared_renderer
 
 log = logging.getLogger(__name__)
 
-SUPPORTED_BIT_DEPTHS = (12, 14)
-REFERENCE_EXPOSURE_S = 0.01
-FULL_WELL_E = 20000.0
-READ_NOISE_E = 3.0
-# Collected electrons at the reference exposure.
-SHEET_PEAK_E = 12000.0
-BACKGROUND_E = 300.0
-GRID_LINE_E = 300.0
-OBJECT_E = 60.0
-SHEET_SIGMA_PX = 2.0
-GRID_SPACING_PX = 32
-
-
-@dataclass(frozen=True)
-class _PixelGrids:
-    """Per-shape constants: pixel coordinates and the static background, computed once."""
-
-    columns: np.ndarray        # (1, cols) float32 pixel column
-    rows_norm: np.ndarray      # (rows, 1) float32 row / rows
-    background_e: np.ndarray   # (rows, cols) float32 electrons at the reference exposure
-
-
-@lru_cache(maxsize=8)
-def _pixel_grids(rows: int, cols: int) -> _PixelGrids:
-    columns = np.arange(cols, dtype=np.float32)[np.newaxis, :]
-    rows_norm = (np.arange(rows, dtype=np.float32) / rows)[:, np.newaxis]
-    on_grid = ((np.arange(rows) % GRID_SPACING_PX == 0)[:, np.newaxis]
-               | (np.arange(cols) % GRID_SPACING_PX == 0)[np.newaxis, :])
-    background = np.where(on_grid, BACKGROUND_E + GRID_LINE_E, BACKGROUND_E).astype(np.float32)
-    background.setflags(write=False)
-    return _PixelGrids(columns, rows_norm, background)
-
-
-def sheet_column_px(sheet: float, sheet_count: int, row_norm: np.ndarray | float,
-                    cols: int) -> np.ndarray | float:
-    """Column of the sheet stripe's centre at normalised row(s) ``row_norm`` (0 top, 1 bottom)."""
-    straight = 0.1 + 0.8 * sheet / sheet_count
-    return cols * (straight + 0.08 * (row_norm - 0.5) ** 2)
-
-
-def object_ellipse(turntable_angle_rad: float, rows: int, cols: int) -> tuple[float, ...]:
-    """(centre column, centre row, half width, half height) in pixels of the dark object."""
-    centre_col = cols * (0.5 + 0.12 * math.sin(turntable_angle_rad))
-    half_width = cols * 0.09 * (1.0 + 0.35 * math.cos(2.0 * turntable_angle_rad))
-    return centre_col, rows * 0.55, half_width, rows * 0.22
+ROOM_LIGHT_SOURCE = "room"
+SCENE_SETTINGS = frozenset({"rig", "object", "size_mm", "mode", "artifacts", "target"})
 
 
 def render_frame(snapshot: SceneSnapshot, shape: tuple[int, int], exposure_s: float,
@@ -86,7 +50,7 @@ def render_frame(snapshot: SceneSnapshot, shape: tuple[int, int], exposure_s: fl
     Parameters
     ----------
     snapshot
-        Scene state at the moment of exposure.
+        Scene state at the moment of exposure (its ``setup`` is what is in the tank).
     shape
         (rows, cols) of the sensor.
     exposure_s
@@ -97,42 +61,34 @@ def render_frame(snapshot: SceneSnapshot, shape: tuple[int, int], exposure_s: fl
         ADC bits; values run from the black level ``2**(bit_depth - 6)`` to ``2**bit_depth - 1``.
     """
     rows, cols = shape
-    grids = _pixel_grids(rows, cols)
-    scale = np.float32(exposure_s / REFERENCE_EXPOSURE_S)
-    electrons = grids.background_e * scale
-    centre_col, centre_row, half_width, half_height = object_ellipse(
-        snapshot.turntable_angle_rad, rows, cols)
-    inside_object = (((grids.columns - centre_col) / half_width) ** 2
-                     + ((grids.rows_norm * rows - centre_row) / half_height) ** 2) < 1.0
-    if snapshot.laser_on:
-        stripe_col = sheet_column_px(snapshot.sheet, snapshot.sheet_count, grids.rows_norm, cols)
-        offset = (grids.columns - stripe_col.astype(np.float32)) / np.float32(SHEET_SIGMA_PX)
-        electrons = electrons + np.float32(SHEET_PEAK_E) * scale * np.exp(-0.5 * offset * offset)
-    electrons = np.where(inside_object, np.float32(OBJECT_E) * scale, electrons)
+    renderer = shared_renderer(snapshot.setup, cols, rows)
+    sensor = SensorModel(bit_depth=bit_depth, full_well_e=renderer.sensor.full_well_e,
+                         read_noise_e=renderer.sensor.read_noise_e)
     rng = np.random.default_rng([seed, frame_seed])
-    noise = rng.standard_normal((rows, cols), dtype=np.float32)
-    electrons += np.sqrt(electrons + np.float32(READ_NOISE_E ** 2)) * noise
-    full_scale = 2 ** bit_depth - 1
-    counts = electrons * np.float32(full_scale / FULL_WELL_E) + np.float32(black_level(bit_depth))
-    return np.clip(np.rint(counts), 0, full_scale).astype(np.uint16)
+    return renderer.frame(snapshot.turntable_angle_rad, snapshot.galvo_angle_rad, rng,
+                          laser_on=snapshot.laser_on,
+                          room_light=snapshot.light_source == ROOM_LIGHT_SOURCE,
+                          exposure_s=exposure_s, sensor=sensor)
 
 
 def black_level(bit_depth: int) -> int:
     """Dark offset of the simulated ADC, in counts."""
-    return 2 ** (bit_depth - 6)
+    return SensorModel(bit_depth=bit_depth).black_dn
 
 
 class SimCamera(SceneDevice):
     """Simulated camera of the virtual rig.
 
     Settings: ``width``, ``height`` (sensor, default 640 × 480), ``bit_depth`` (12 or 14),
-    ``exposure_s`` (default 0.01), ``roi`` ([x, y, width, height] or absent), ``seed`` (noise,
-    default 0), ``fps`` (streaming rate, default 30).
+    ``exposure_s`` (default 0.01), ``roi`` ([x, y, width, height] or absent), ``seed`` (noise
+    and particle positions, default 0), ``fps`` (streaming rate, default 30), and the scene
+    settings of the module docstring.
     """
 
     plugin_name = "sim-camera"
     kind = "camera"
-    known_settings = frozenset({"width", "height", "bit_depth", "exposure_s", "roi", "seed", "fps"})
+    known_settings = frozenset({"width", "height", "bit_depth", "exposure_s", "roi", "seed",
+                                "fps"}) | SCENE_SETTINGS
 
     def __init__(self, url: str = "sim://rig", **settings: Any):
         super().__init__(url, **settings)
@@ -146,6 +102,10 @@ class SimCamera(SceneDevice):
             raise ValueError(f"sim-camera: bit_depth must be one of {SUPPORTED_BIT_DEPTHS}, "
                              f"got {self.bit_depth!r}")
         self.seed = int(settings.get("seed", 0))
+        if self.seed < 0:
+            raise ValueError(f"sim-camera: seed must be non-negative, got {self.seed!r}")
+        self._setup = setup_from_settings(
+            {k: v for k, v in settings.items() if k in SCENE_SETTINGS}, seed=self.seed)
         self.fps = require_finite("sim-camera fps", settings.get("fps", 30.0))
         if self.fps <= 0:
             raise ValueError(f"sim-camera: fps must be positive, got {self.fps!r}")
@@ -192,7 +152,7 @@ class SimCamera(SceneDevice):
 
     # -- connection --------------------------------------------------------------------------
     def _open(self) -> None:
-        self._attach_scene()
+        self._attach_scene().configure(self._setup)
         with self._lock:
             self._frame_index = 0
             self._next_frame_seed = 0
@@ -233,8 +193,9 @@ class SimCamera(SceneDevice):
         meta = FrameMetadata(
             frame_index=index, timestamp_s=time.time(), exposure_s=exposure_s, roi=roi,
             extra={"sheet": snapshot.sheet, "turntable_angle_rad": snapshot.turntable_angle_rad,
+                   "galvo_angle_rad": snapshot.galvo_angle_rad,
                    "laser_on": snapshot.laser_on, "frame_seed": frame_seed,
-                   "bit_depth": self.bit_depth})
+                   "bit_depth": self.bit_depth, "object": snapshot.object_name})
         return Frame(image, meta)
 
     @property

@@ -18,10 +18,40 @@ from urllib.parse import urlsplit
 from devices.base import BaseDevice
 from devices.errors import DeviceNotConnected
 from devices.validation import reject_unknown_settings
+from processing.rig.description import RigError, load_rig
+from processing.rig.scene import SceneSetup
+from processing.rig.target import TARGET_KINDS, CalibrationTarget
 
 SIM_SCHEME = "sim"
 DEFAULT_SHEET_COUNT = 256
-DEFAULT_OBJECT_NAME = "test-object"
+
+
+def setup_from_settings(settings: Mapping[str, Any], *, seed: int = 0) -> SceneSetup:
+    """The scene a simulated camera's profile settings describe (see `devices.sim.camera`).
+
+    Raises
+    ------
+    ValueError
+        A bad rig file or field, mode, artifact or target kind (the message names it).
+    """
+    rig_source = settings.get("rig")
+    if rig_source is not None and not isinstance(rig_source, (str, dict)):
+        raise ValueError(f"sim-camera: rig must be a rig file path or a table, got {rig_source!r}")
+    artifacts = settings.get("artifacts", ())
+    if isinstance(artifacts, str):
+        artifacts = [a for a in artifacts.split(",") if a]
+    target = settings.get("target")
+    if target is not None and target not in TARGET_KINDS:
+        raise ValueError(f"sim-camera: target must be one of {', '.join(TARGET_KINDS)}, "
+                         f"got {target!r}")
+    try:
+        return SceneSetup(rig=load_rig(rig_source), object=str(settings.get("object", "sphere")),
+                          size_mm=float(settings.get("size_mm", 40.0)),
+                          mode=str(settings.get("mode", "surface")),
+                          artifacts=tuple(artifacts), seed=int(seed),
+                          target=CalibrationTarget(kind=target) if target else None)
+    except RigError as exc:
+        raise ValueError(f"sim-camera: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -63,6 +93,7 @@ class SceneSnapshot:
     filter_wavelengths_nm: Mapping[str, float]
     object_name: str
     time_s: float
+    setup: SceneSetup
 
 
 class RigScene:
@@ -88,7 +119,8 @@ class RigScene:
         self._motion: TurntableMotion | None = None
         self._light_source: str | None = None
         self._filters_nm: dict[str, float] = {}
-        self._object_name = DEFAULT_OBJECT_NAME
+        self._setup = SceneSetup()
+        self._setup_version = 0
 
     # -- sheet projector ---------------------------------------------------------------------
     def set_sheet_count(self, count: int) -> None:
@@ -161,9 +193,31 @@ class RigScene:
         with self._lock:
             return self._filters_nm.get(filter_name)
 
-    def mount_object(self, object_name: str) -> None:
+    def configure(self, setup: SceneSetup) -> None:
+        """Set what is in the tank (rig, object or target, mode, artifacts, seed)."""
+        if not isinstance(setup, SceneSetup):
+            raise TypeError(f"configure needs a SceneSetup, got {type(setup).__name__}")
         with self._lock:
-            self._object_name = object_name
+            self._setup = setup
+            self._setup_version += 1
+
+    def mount_object(self, object_spec: str, *, size_mm: float | None = None,
+                     mode: str | None = None) -> SceneSetup:
+        """Mount a built-in shape or mesh file (removing a calibration target); returns the setup."""
+        with self._lock:
+            current = self._setup
+        changes: dict[str, Any] = {"object": object_spec, "target": None}
+        if size_mm is not None:
+            changes["size_mm"] = float(size_mm)
+        if mode is not None:
+            changes["mode"] = mode
+        setup = current.with_changes(**changes)
+        self.configure(setup)
+        return setup
+
+    def setup(self) -> SceneSetup:
+        with self._lock:
+            return self._setup
 
     def snapshot(self) -> SceneSnapshot:
         """A consistent, immutable copy of the whole scene at this instant."""
@@ -176,7 +230,7 @@ class RigScene:
                 turntable_angle_rad=self._angle_now(now), turntable_moving=moving,
                 light_source=self._light_source,
                 filter_wavelengths_nm=MappingProxyType(dict(self._filters_nm)),
-                object_name=self._object_name, time_s=now)
+                object_name=self._setup.label, time_s=now, setup=self._setup)
 
 
 _scenes: dict[str, RigScene] = {}

@@ -21,7 +21,8 @@ import pytest
 import tomli_w
 
 from devices.sim.camera import render_frame
-from devices.sim.scene import DEFAULT_OBJECT_NAME, SceneSnapshot
+from devices.sim.camera import SCENE_SETTINGS
+from devices.sim.scene import SceneSnapshot, setup_from_settings
 from processing.io.session import LOG_NAME, SessionReader, open_session
 from resources import VIRTUAL_PROFILE
 
@@ -71,9 +72,11 @@ def expected_frame(reader: SessionReader, frame_index: int) -> np.ndarray:
     camera = reader.profile["camera"]
     snapshot = SceneSnapshot(
         sheet=float(meta["sheet"]), sheet_count=reader.profile["sheet_projector"]["sheet_count"],
-        galvo_angle_rad=0.0, laser_on=meta["laser_on"], turntable_angle_rad=meta["angle_rad"],
-        turntable_moving=False, light_source=None, filter_wavelengths_nm={},
-        object_name=DEFAULT_OBJECT_NAME, time_s=0.0)
+        galvo_angle_rad=meta["camera_extra"]["galvo_angle_rad"], laser_on=meta["laser_on"],
+        turntable_angle_rad=meta["angle_rad"], turntable_moving=False, light_source=None,
+        filter_wavelengths_nm={}, object_name=camera.get("object", "sphere"), time_s=0.0,
+        setup=setup_from_settings({k: v for k, v in camera.items() if k in SCENE_SETTINGS},
+                                  seed=camera.get("seed", 0)))
     return render_frame(snapshot, (camera["height"], camera["width"]), meta["exposure_s"],
                         frame_index, bit_depth=camera["bit_depth"], seed=camera.get("seed", 0))
 

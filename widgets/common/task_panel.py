@@ -104,7 +104,7 @@ class TaskPanel(QWidget):
         layout.addLayout(top)
         layout.addWidget(scroll)
         tasks.task_added.connect(self.add_task)
-        tasks.task_finished.connect(lambda _t: self._update_summary())
+        tasks.task_finished.connect(self._update_summary)
         for task in tasks.tasks:
             self.add_task(task)
 
@@ -131,6 +131,6 @@ class TaskPanel(QWidget):
         self.tasks.forget_finished(keep=0)
         self._update_summary()
 
-    def _update_summary(self) -> None:
+    def _update_summary(self, _task=None) -> None:
         running = len(self.tasks.active)
         self.summary.setText(f"{running} running" if running else "Idle")

@@ -715,10 +715,16 @@ class WavesTab(WorkflowTab):
                                       on_return=self._characterisation_written)
 
         plan_task.task.returned.connect(analyse)
-        plan_task.task.finished.connect(lambda: self.char_button.setEnabled(True))
-        plan_task.task.cancelled.connect(lambda: self.char_label.setText("cancelled"))
+        plan_task.task.finished.connect(self._characterisation_ended)
+        plan_task.task.cancelled.connect(self._characterisation_cancelled)
         plan_task.task.start()
         return plan_task
+
+    def _characterisation_ended(self) -> None:
+        self.char_button.setEnabled(True)
+
+    def _characterisation_cancelled(self) -> None:
+        self.char_label.setText("cancelled")
 
     def _characterisation_written(self, path: Path) -> None:
         self.char_label.setText(f"G(f) written to {path}")

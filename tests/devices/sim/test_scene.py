@@ -88,11 +88,12 @@ def test_snapshot_is_consistent_and_immutable():
     scene.set_laser(True)
     scene.set_light_source("xenon")
     scene.set_filter_wavelength("light-filter", 550.0)
-    scene.mount_object("bunny")
+    scene.mount_object("goblet", size_mm=30.0)
     snap = scene.snapshot()
     assert (snap.sheet, snap.sheet_count, snap.galvo_angle_rad) == (12.5, 64, 0.1)
     assert snap.laser_on
-    assert (snap.light_source, snap.object_name) == ("xenon", "bunny")
+    assert (snap.light_source, snap.object_name) == ("xenon", "goblet")
+    assert (snap.setup.object, snap.setup.size_mm) == ("goblet", 30.0)
     assert snap.filter_wavelengths_nm == {"light-filter": 550.0}
     with pytest.raises(TypeError):
         snap.filter_wavelengths_nm["light-filter"] = 600.0   # type: ignore[index]

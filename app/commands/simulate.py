@@ -1,0 +1,277 @@
+"""``ltstudio simulate scan|calibration|bench``: sessions from the virtual FIRS rig.
+
+``scan`` and ``calibration`` run a plan (``sweep`` / ``calibration_captures``) on the virtual
+rig through the plan runner into a session, like ``ltstudio acquire``; the rig configuration
+goes into the stored profile (sim-camera settings), so ``ltstudio session resume`` rebuilds the
+same scene, and the ground truth into ``ground_truth.ply`` and the ``ground_truth`` attribute.
+``bench`` measures the renderer's speed.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from app.commands import CommandError, emit
+from app.commands.acquire import (DEFAULT_SETTINGS, _load_profile, build_plan, profile_mapping,
+                                  result_text, run_into_session)
+from devices.errors import ProfileError
+from devices.sim.camera import ROOM_LIGHT_SOURCE
+from devices.plans.library import dry_run, plan_fingerprint
+from devices.profile import parse_profile
+from processing.io.session import SessionWriter
+from processing.rig.description import RigError, load_rig
+from processing.rig.ground_truth import ground_truth_attributes, write_ground_truth_mesh
+from processing.rig.scene import ARTIFACTS, SceneSetup
+from processing.rig.shapes import BUILTIN_SHAPES, ShapeError, read_mesh
+from processing.rig.target import TARGET_KINDS, CalibrationTarget
+
+GALVO_RANGE_DEG = (-10.0, 10.0)
+TURNTABLE_SPEED_DEG_PER_S = 360.0
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("simulate", help="record sessions on the virtual FIRS rig")
+    sub = parser.add_subparsers(dest="simulate_command", metavar="SUBCOMMAND", required=True,
+                                parser_class=type(parser))
+    scan = sub.add_parser("scan", help="a laser sweep per turntable orientation into a session")
+    source = scan.add_mutually_exclusive_group()
+    source.add_argument("--mesh", type=Path, metavar="FILE", help="object mesh (PLY, STL, OBJ)")
+    source.add_argument("--shape", choices=BUILTIN_SHAPES, help="built-in object (default sphere)")
+    scan.add_argument("--size-mm", type=float, default=40.0, help="largest extent of the object")
+    scan.add_argument("--mode", choices=("surface", "volume"), default="surface")
+    scan.add_argument("--frames", type=int, default=256, help="sheets per sweep")
+    scan.add_argument("--orientations", default="0", metavar="DEG,…",
+                      help="turntable angles in degrees, e.g. 0,60,120")
+    scan.add_argument("--artifacts", default="", metavar="NAME,…",
+                      help=f"optional artifacts: {', '.join(ARTIFACTS)}")
+    _common(scan)
+    scan.set_defaults(func=simulate_scan)
+    calib = sub.add_parser("calibration", help="target and target/sheet images per orientation")
+    calib.add_argument("--target", choices=TARGET_KINDS, default="dots")
+    calib.add_argument("--orientations", default="0,180", metavar="DEG,…")
+    calib.add_argument("--sheets", type=int, default=12, help="sheets per orientation")
+    calib.add_argument("--sheet-count", type=int, default=256,
+                       help="sheets of a full sweep (the sheets are spread over it)")
+    _common(calib)
+    calib.set_defaults(func=simulate_calibration)
+    bench = sub.add_parser("bench", help="renderer speed: sweep time and live frame rate")
+    bench.add_argument("--resolution", action="append", metavar="WxH",
+                       help="repeatable; default 640x480 and 1280x960")
+    bench.add_argument("--frames", type=int, default=256)
+    bench.add_argument("--live-seconds", type=float, default=4.0)
+    bench.add_argument("--json", action="store_true", help="print JSON")
+    bench.set_defaults(func=simulate_bench)
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--resolution", default="640x480", metavar="WxH")
+    parser.add_argument("--seed", type=int, default=0, help="noise and particle seed")
+    parser.add_argument("--rig", type=Path, default=None, metavar="FILE",
+                        help="rig TOML (tank, camera, projector); default: the built-in rig")
+    parser.add_argument("--out", required=True, type=Path, metavar="SESSION")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+# --- argument checks -------------------------------------------------------------------------
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise CommandError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):
+        raise CommandError(f"--resolution {text!r}: width and height must be 16 … 8192")
+    return width, height
+
+
+def parse_degrees(text: str, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise CommandError(f"{option} {text!r}: expected degrees separated by commas") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise CommandError(f"{option} {text!r}: expected at least one finite angle")
+    return [math.radians(v) for v in values]
+
+
+def _load_rig(path: Path | None) -> dict[str, Any]:
+    try:
+        return load_rig(path)
+    except RigError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CommandError(f"{out}: already exists and is not an empty folder")
+
+
+# --- sessions --------------------------------------------------------------------------------
+
+def rig_profile(camera_settings: dict[str, Any], sheet_count: int) -> dict[str, Any]:
+    """The virtual profile with the rig configuration in the sim-camera's settings."""
+    base = profile_mapping(_load_profile(None))
+    mapping = copy.deepcopy(base)
+    mapping["profile"] = {"name": "Virtual FIRS rig (simulate)", "source": "ltstudio simulate"}
+    mapping["camera"].update(camera_settings)
+    mapping["sheet_projector"].update({"sheet_count": int(sheet_count),
+                                       "galvo_range_deg": list(GALVO_RANGE_DEG)})
+    mapping["turntable"]["speed_deg_per_s"] = TURNTABLE_SPEED_DEG_PER_S
+    sources = list(mapping["light_selector"].get("sources", []))
+    if ROOM_LIGHT_SOURCE not in sources:                # the target images need room light
+        mapping["light_selector"]["sources"] = [*sources, ROOM_LIGHT_SOURCE]
+    return mapping
+
+
+def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: SceneSetup,
+                   camera_settings: dict[str, Any], width: int, height: int, sheet_count: int,
+                   angles: list[float]) -> dict[str, Any]:
+    """Run ``plan_name`` on the virtual rig into a new session with the ground truth."""
+    _check_out(out)
+    spec, steps = build_plan(plan_name, params)
+    mapping = rig_profile(camera_settings, sheet_count)
+    try:
+        profile = parse_profile(mapping, "ltstudio simulate")
+    except ProfileError as exc:
+        raise CommandError(str(exc)) from None
+    summary = dry_run(steps)
+    plan_record = {**spec.to_json(), "fingerprint": plan_fingerprint(steps), **summary.to_json()}
+    truth = ground_truth_attributes(setup, width, height, angles_rad=angles,
+                                    sheet_count=sheet_count,
+                                    galvo_range_rad=tuple(math.radians(v) for v in GALVO_RANGE_DEG))
+
+    def create_writer() -> SessionWriter:
+        writer = SessionWriter.create(out, profile=mapping, plan=plan_record,
+                                      settings=DEFAULT_SETTINGS, capacity=summary.captures,
+                                      queue_size=DEFAULT_SETTINGS["writer_queue_size"])
+        write_ground_truth_mesh(out, setup)
+        writer.update_attributes({"ground_truth": truth})
+        return writer
+
+    start = time.perf_counter()
+    result = run_into_session(out, steps, create_writer, profile, DEFAULT_SETTINGS, skip_steps=0)
+    result["seconds_total"] = round(time.perf_counter() - start, 3)
+    return result
+
+
+def _camera_settings(setup: SceneSetup, width: int, height: int, *, target: str | None = None
+                     ) -> dict[str, Any]:
+    settings: dict[str, Any] = {"width": width, "height": height, "seed": setup.seed,
+                                "rig": setup.rig, "object": setup.object,
+                                "size_mm": setup.size_mm, "mode": setup.mode,
+                                "artifacts": list(setup.artifacts)}
+    if target:
+        settings["target"] = target
+    return settings
+
+
+def simulate_scan(args: argparse.Namespace) -> int:
+    width, height = parse_resolution(args.resolution)
+    if args.frames < 2:
+        raise CommandError(f"--frames must be at least 2, got {args.frames}")
+    angles = parse_degrees(args.orientations, "--orientations")
+    artifacts = tuple(a.strip() for a in args.artifacts.split(",") if a.strip())
+    if args.mesh is not None:
+        try:
+            read_mesh(args.mesh)
+        except ShapeError as exc:
+            raise CommandError(str(exc)) from None
+        object_spec = str(args.mesh.resolve())
+    else:
+        object_spec = args.shape or "sphere"
+    try:
+        setup = SceneSetup(rig=_load_rig(args.rig), object=object_spec, size_mm=args.size_mm,
+                           mode=args.mode, artifacts=artifacts, seed=args.seed)
+    except (RigError, ShapeError) as exc:
+        raise CommandError(str(exc)) from None
+    result = run_simulation(args.out, "sweep", {"sheets": args.frames, "angles_rad": angles},
+                            setup, _camera_settings(setup, width, height), width, height,
+                            args.frames, angles)
+    emit(result, args.json, result_text)
+    return 0 if result["complete"] else 1
+
+
+def simulate_calibration(args: argparse.Namespace) -> int:
+    width, height = parse_resolution(args.resolution)
+    angles = parse_degrees(args.orientations, "--orientations")
+    if not 1 <= args.sheets <= args.sheet_count:
+        raise CommandError(f"--sheets must be within 1 … --sheet-count ({args.sheet_count}), "
+                           f"got {args.sheets}")
+    setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed,
+                       target=CalibrationTarget(kind=args.target))
+    params = {"sheets": args.sheets, "sheet_count": args.sheet_count, "angles_rad": angles}
+    result = run_simulation(args.out, "calibration_captures", params, setup,
+                            _camera_settings(setup, width, height, target=args.target),
+                            width, height, args.sheet_count, angles)
+    emit(result, args.json, result_text)
+    return 0 if result["complete"] else 1
+
+
+# --- benchmark -------------------------------------------------------------------------------
+
+def simulate_bench(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from processing.rig.render import RigRenderer
+
+    resolutions = [parse_resolution(r) for r in (args.resolution or ["640x480", "1280x960"])]
+    galvo = np.radians(np.linspace(*GALVO_RANGE_DEG, args.frames))
+    data: dict[str, Any] = {"frames": args.frames, "object": "sphere 40 mm, surface mode",
+                            "sweeps": []}
+    for width, height in resolutions:
+        start = time.perf_counter()
+        renderer = RigRenderer(SceneSetup(), width, height)
+        renderer.precompute(0.0)
+        precompute_s = time.perf_counter() - start
+        for k, angle in enumerate(galvo):
+            renderer.frame(0.0, float(angle), np.random.default_rng([0, k]))
+        total = time.perf_counter() - start
+        data["sweeps"].append({"resolution": f"{width}x{height}",
+                               "precompute_s": round(precompute_s, 2),
+                               "frames_s": round(total - precompute_s, 2),
+                               "sweep_s": round(total, 2),
+                               "frame_ms": round(1000 * (total - precompute_s) / args.frames, 1)})
+    data["live"] = _live_rate(args.live_seconds)
+    emit(data, args.json, _bench_text)
+    return 0
+
+
+def _live_rate(seconds: float) -> dict[str, Any]:
+    """Frames per second the sim-camera streams at 640×480 while the sheet sweeps."""
+    from devices.sim.camera import SimCamera
+    from devices.sim.sheet_projector import SimSheetProjector
+
+    url = "sim://bench-live"
+    camera = SimCamera(url, width=640, height=480, fps=1000.0)
+    projector = SimSheetProjector(url, sheet_count=256)
+    count, stop = [0], threading.Event()
+    with camera, projector:
+        projector.set_laser(True)
+        camera.snap()                                   # precompute the angle first
+
+        def on_frame(frame) -> None:
+            count[0] += 1
+            projector.set_sheet(count[0] % 256)         # the sheet sweeps frame by frame
+
+        camera.start_stream(on_frame)
+        start = time.perf_counter()
+        stop.wait(seconds)
+        camera.stop_stream()
+        elapsed = time.perf_counter() - start
+    return {"resolution": "640x480", "frames": count[0], "seconds": round(elapsed, 2),
+            "frames_per_s": round(count[0] / elapsed, 1)}
+
+
+def _bench_text(data: dict[str, Any]) -> str:
+    lines = [f"{data['frames']}-frame sweep of a {data['object']}:"]
+    for sweep in data["sweeps"]:
+        lines.append(f"  {sweep['resolution']:>9}: {sweep['sweep_s']:.1f} s (precompute "
+                     f"{sweep['precompute_s']:.1f} s, {sweep['frame_ms']:.1f} ms/frame)")
+    live = data["live"]
+    lines.append(f"live streaming {live['resolution']}: {live['frames_per_s']:.1f} frames/s")
+    return "\n".join(lines)

@@ -1,0 +1,108 @@
+"""Galvo laser-sheet projector behind a planar tank wall (seed §3.4.1, Fig. 3.11).
+
+One mirror fans the beam into a sheet (fan angle φ, about a horizontal axis), the other turns
+the sheet about the vertical (world +y) axis through the projector (galvo angle θ). In air a
+sheet is the plane through the projector containing +y and the horizontal direction
+``(sin γ, 0, cos γ)`` with ``γ = yaw + θ``; its rays refract at both wall faces, so in the
+liquid the sheet is a curved surface. `GalvoProjector.sheet_coordinates` inverts the map:
+which (θ, φ) ray reaches a point in the liquid, and after how much liquid.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from processing.optics.refraction import PlanarWall, WallCrossing, cross_wall, solve_sine_invariant
+
+
+@dataclass(frozen=True)
+class SheetCoordinates:
+    """Per point: the sheet ray through it and where that ray entered the liquid."""
+
+    galvo_rad: np.ndarray        # sheet angle θ
+    fan_rad: np.ndarray          # fan angle φ
+    liquid_path_mm: np.ndarray   # distance from the liquid entry point along the ray
+    total_path_mm: np.ndarray    # geometric path from the projector (air + glass + liquid)
+    entry_mm: np.ndarray         # (..., 3) entry point on the inner wall face
+    liquid_direction: np.ndarray  # (..., 3) ray direction in the liquid
+    valid: np.ndarray            # point lies on the liquid side of the wall
+
+
+@dataclass(frozen=True)
+class GalvoProjector:
+    """Projector at ``position_mm`` (outside the tank) shining through ``wall``.
+
+    ``yaw_rad`` is the horizontal direction of galvo angle 0, measured from +z towards +x;
+    ``fan_half_angle_rad`` the half opening of the fan; ``n_outside`` the index around it.
+    """
+
+    position_mm: tuple[float, float, float]
+    yaw_rad: float
+    fan_half_angle_rad: float
+    wall: PlanarWall
+    n_outside: float = 1.0
+
+    def air_directions(self, galvo_rad: np.ndarray, fan_rad: np.ndarray) -> np.ndarray:
+        """Unit directions in air of the rays (θ, φ) (broadcast)."""
+        gamma = self.yaw_rad + np.asarray(galvo_rad, dtype=float)
+        fan = np.asarray(fan_rad, dtype=float)
+        gamma, fan = np.broadcast_arrays(gamma, fan)
+        cos_fan = np.cos(fan)
+        return np.stack([cos_fan * np.sin(gamma), np.sin(fan), cos_fan * np.cos(gamma)], axis=-1)
+
+    def rays_in_liquid(self, galvo_rad: np.ndarray, fan_rad: np.ndarray,
+                       n_liquid: float) -> WallCrossing:
+        """Trace rays (θ, φ) from the projector through the wall into the liquid."""
+        d = self.air_directions(galvo_rad, fan_rad)
+        origin = np.broadcast_to(np.asarray(self.position_mm, float), d.shape)
+        return cross_wall(origin, d, self.wall, self.n_outside, n_liquid)
+
+    def sheet_coordinates(self, points_mm: np.ndarray, n_liquid: float) -> SheetCoordinates:
+        """Invert the projection: the ray (θ, φ) of every point in the liquid.
+
+        The ray from the projector to a point stays in the plane spanned by the wall normal
+        and the line between them, so the problem is one equation in Snell's invariant
+        (`solve_sine_invariant`).
+        """
+        x = np.asarray(points_mm, dtype=float)
+        g = np.asarray(self.position_mm, dtype=float)
+        normal = self.wall.unit_normal
+        n_glass = self.wall.n_glass
+        h_air = float((self.wall.outer_point - g) @ normal)
+        if h_air <= 0:
+            raise ValueError(f"projector at {self.position_mm} is not outside the wall")
+        h_liquid = (x - np.asarray(self.wall.inner_point, float)) @ normal
+        valid = h_liquid >= 0
+        h_l = np.clip(h_liquid, 0.0, None)
+        offset = x - g
+        lateral = offset - (offset @ normal)[..., None] * normal
+        rho = np.linalg.norm(lateral, axis=-1)
+        safe_rho = np.where(rho > 0, rho, 1.0)
+        e = np.where((rho > 0)[..., None], lateral / safe_rho[..., None], 0.0)
+        heights = (np.full_like(rho, h_air), np.full_like(rho, self.wall.thickness_mm), h_l)
+        indices = (self.n_outside, n_glass, n_liquid)
+        p = solve_sine_invariant(rho, heights, indices)
+        sin_a = p / self.n_outside
+        cos_a = np.sqrt(1.0 - sin_a * sin_a)
+        d_air = sin_a[..., None] * e + cos_a[..., None] * normal
+        galvo = np.arctan2(d_air[..., 0], d_air[..., 2]) - self.yaw_rad
+        galvo = (galvo + math.pi) % (2.0 * math.pi) - math.pi
+        fan = np.arcsin(np.clip(d_air[..., 1], -1.0, 1.0))
+        sin_l = p / n_liquid
+        cos_l = np.sqrt(1.0 - sin_l * sin_l)
+        sin_g = p / n_glass
+        cos_g = np.sqrt(1.0 - sin_g * sin_g)
+        liquid_path = h_l / cos_l
+        d_liquid = sin_l[..., None] * e + cos_l[..., None] * normal
+        total = h_air / cos_a + self.wall.thickness_mm / cos_g + liquid_path
+        entry = x - liquid_path[..., None] * d_liquid
+        return SheetCoordinates(galvo, fan, liquid_path, total, entry, d_liquid, valid)
+
+    def to_json(self) -> dict:
+        return {"position_mm": list(self.position_mm), "yaw_rad": self.yaw_rad,
+                "fan_half_angle_rad": self.fan_half_angle_rad, "n_outside": self.n_outside,
+                "wall": {"inner_point": list(self.wall.inner_point),
+                         "normal": list(self.wall.normal),
+                         "thickness_mm": self.wall.thickness_mm, "n_glass": self.wall.n_glass}}

@@ -1,0 +1,589 @@
+"""The physically based renderer of the virtual FIRS rig (seed §3.3–3.6).
+
+Light transport, per camera pixel:
+
+* the viewing ray refracts at both faces of the front wall (`cross_wall`) and runs straight
+  through the liquid (and, in volume mode, through the index-matched object);
+* in surface mode it stops at the first object hit (opaque, non-fluorescent object); in
+  volume mode the liquid glows around the object, which stays dark (seed Fig. 3.15);
+* a point x of the liquid is lit by the sheet ray (θ, φ) that reaches it (the inverse map of
+  `GalvoProjector.sheet_coordinates`), unless that ray hit the object (surface mode) or an
+  inclusion before x — looked up in a table of first hits of the fan rays (ray/mesh
+  intersection by VTK's `vtkStaticCellLocator`);
+* the dye absorbs the laser by Beer–Lambert and re-emits isotropically in proportion to the
+  absorbed power; the emission reaches the camera unattenuated (seed §3.3.2). With a Gaussian
+  sheet of width σ, a pixel collects ``E · F(x*) / |cos β|`` where F is the transmitted fraction
+  times the fan spreading at the crossing x*, and β the angle between ray and sheet normal.
+
+Geometry is static per turntable angle, so `RigRenderer.precompute` evaluates, for every
+pixel, the liquid flux at nodes spaced uniformly in the galvo angle θ along its viewing ray,
+the θ-intervals where the ray is in lit liquid, and the terms at the object surface. A frame
+at galvo angle θ_t is then a cheap interpolation plus erf window per pixel. Precomputations
+are cached per (scene, resolution, angle).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import threading
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import vtk
+from scipy.special import erf
+
+from processing.optics.beer_lambert import transmitted_fraction
+from processing.optics.refraction import cross_wall
+from processing.optics.sensor import SensorModel, expose
+from processing.rig.description import RigGeometry
+from processing.rig.scene import SceneSetup, inclusion_spheres
+from processing.rig.shapes import turntable_rotation
+
+log = logging.getLogger(__name__)
+
+NODES = 40                  # flux nodes per pixel, uniform in θ along the visible ray
+COARSE_SAMPLES = 10         # θ(s) samples used to place the nodes
+MAX_INTERVALS = 4           # lit liquid segments per ray (around the object, between shadows)
+EDGE_BISECTIONS = 10        # refinement steps of a shadow edge along a viewing ray
+CHUNK = 8192                # pixels per vectorised block (bounds memory)
+WORKERS = max(1, min(4, os.cpu_count() or 1))
+SHADOW_TOLERANCE_MM = 0.4   # a point this close before a fan ray's hit is still lit
+MIN_COS = 0.05              # rays grazing the sheet: cap the 1/cos path-length factor
+SPECULAR_STRENGTH = 60.0    # reflected laser light relative to fluorescence (before the leak)
+BRIGHT_LINE_STRENGTH = 0.6  # diffusely scattered laser re-exciting dye right at the surface
+ROOM_LIGHT = np.array([0.3, 0.8, -1.0]) / np.linalg.norm([0.3, 0.8, -1.0])
+
+
+# --- ray / mesh intersection ---------------------------------------------------------------
+
+class MeshIntersector:
+    """All intersections of line segments with a triangle mesh (VTK static cell locator)."""
+
+    def __init__(self, mesh):
+        normals = mesh.compute_normals(cell_normals=True, point_normals=False,
+                                       auto_orient_normals=False, consistent_normals=True)
+        self.cell_normals = np.asarray(normals.cell_data["Normals"], dtype=float)
+        self._locator = vtk.vtkStaticCellLocator()
+        self._locator.SetDataSet(normals)
+        self._locator.BuildLocator()
+        points = np.asarray(mesh.points, dtype=float)
+        self.centre = (points.min(axis=0) + points.max(axis=0)) / 2
+        self.radius = float(np.max(np.linalg.norm(points - self.centre, axis=1))) * 1.001
+        self._points, self._ids = vtk.vtkPoints(), vtk.vtkIdList()
+        self._cell = vtk.vtkGenericCell()
+        self._lock = threading.Lock()
+
+    def candidates(self, origins: np.ndarray, directions: np.ndarray,
+                   lengths: np.ndarray) -> np.ndarray:
+        """Rays whose segment passes through the mesh's bounding sphere."""
+        to_centre = self.centre - origins
+        along = np.clip(np.sum(to_centre * directions, axis=-1), 0.0, lengths)
+        closest = origins + along[..., None] * directions
+        return np.linalg.norm(closest - self.centre, axis=-1) <= self.radius
+
+    def hits(self, origin: np.ndarray, direction: np.ndarray, length: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted distances and cell ids of all crossings of one segment (duplicates merged)."""
+        with self._lock:
+            end = origin + length * direction
+            self._locator.IntersectWithLine(origin.tolist(), end.tolist(), 1e-9, self._points,
+                                            self._ids, self._cell)
+            n = self._points.GetNumberOfPoints()
+            if n == 0:
+                return np.empty(0), np.empty(0, dtype=np.int64)
+            pts = np.array([self._points.GetPoint(i) for i in range(n)])
+            ids = np.array([self._ids.GetId(i) for i in range(n)], dtype=np.int64)
+        s = (pts - origin) @ direction
+        order = np.argsort(s)
+        s, ids = s[order], ids[order]
+        keep = np.concatenate([[True], np.diff(s) > 1e-6])
+        return s[keep], ids[keep]
+
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray,
+                   lengths: np.ndarray) -> np.ndarray:
+        """Distance to the first crossing of each segment (inf where none)."""
+        out = np.full(len(origins), np.inf)
+        for i in np.flatnonzero(self.candidates(origins, directions, lengths)):
+            s, _ = self.hits(origins[i], directions[i], float(lengths[i]))
+            if s.size:
+                out[i] = s[0]
+        return out
+
+
+def sphere_first_hits(origins: np.ndarray, directions: np.ndarray, centres: np.ndarray,
+                      radii: np.ndarray) -> np.ndarray:
+    """Distance along unit rays to the first of several spheres (inf where none)."""
+    best = np.full(origins.shape[:-1], np.inf)
+    for centre, radius in zip(centres, radii):
+        oc = origins - centre
+        b = np.sum(oc * directions, axis=-1)
+        disc = b * b - (np.sum(oc * oc, axis=-1) - radius * radius)
+        root = np.sqrt(np.clip(disc, 0.0, None))
+        s = np.where(-b - root > 0, -b - root, -b + root)
+        best = np.where((disc >= 0) & (s > 0) & (s < best), s, best)
+    return best
+
+
+# --- per-angle precomputation -----------------------------------------------------------------
+
+@dataclass
+class ShadowTable:
+    """First-hit distance in the liquid of the fan ray (θᵢ, φⱼ), on a regular grid."""
+
+    galvo0: float
+    galvo_step: float
+    fan0: float
+    fan_step: float
+    first_hit_mm: np.ndarray     # (n_galvo, n_fan), inf where the ray is unobstructed
+
+    def lit(self, galvo: np.ndarray, fan: np.ndarray, path_mm: np.ndarray) -> np.ndarray:
+        """Fraction (0…1, bilinear) of the neighbouring fan rays that reach ``path_mm``."""
+        n_g, n_f = self.first_hit_mm.shape
+        gi = np.clip((galvo - self.galvo0) / self.galvo_step, 0.0, n_g - 1.000001)
+        fj = np.clip((fan - self.fan0) / self.fan_step, 0.0, n_f - 1.000001)
+        i0, j0 = gi.astype(np.int64), fj.astype(np.int64)
+        wi, wj = gi - i0, fj - j0
+        table = self.first_hit_mm
+        reach = path_mm - SHADOW_TOLERANCE_MM
+        total = np.zeros_like(path_mm)
+        for di, dj, w in ((0, 0, (1 - wi) * (1 - wj)), (1, 0, wi * (1 - wj)),
+                          (0, 1, (1 - wi) * wj), (1, 1, wi * wj)):
+            total += w * (reach < table[i0 + di, j0 + dj])
+        return total
+
+
+@dataclass
+class AnglePrecompute:
+    """Everything a frame at one turntable angle needs, per pixel (flattened, row-major)."""
+
+    galvo_lo: np.ndarray       # (N,) θ of the first node
+    galvo_span: np.ndarray     # (N,) θ range of the nodes (> 0)
+    nodes: np.ndarray          # (N, NODES) electrons per unit window at the reference exposure
+    window_a: np.ndarray       # (N, J) lit θ-intervals [a, b] (a == b: unused)
+    window_b: np.ndarray
+    sigma_galvo: np.ndarray    # (N,) sheet σ in θ at the pixel
+    hit_galvo: np.ndarray      # (N,) θ of the sheet at the surface hit (nan: no hit)
+    surface_amp: np.ndarray    # (N,) specular + bright-line electrons when the sheet is there
+    ambient: np.ndarray        # (N,) electrons under room light
+    speck_index: np.ndarray    # particles/bubbles: pixel, θ, amplitude (< 0: bubble, fraction)
+    speck_galvo: np.ndarray
+    speck_amp: np.ndarray
+    shadow: ShadowTable
+    first_hit_mm: np.ndarray   # (N,) viewing-ray distance in the liquid to the object (inf)
+
+
+class RigRenderer:
+    """Renders frames of a `SceneSetup` for a camera of ``width`` × ``height`` pixels."""
+
+    def __init__(self, setup: SceneSetup, width: int, height: int, *, cache_size: int = 3):
+        self.setup = setup
+        self.width, self.height = int(width), int(height)
+        self.geometry = RigGeometry(setup.rig, self.width, self.height, setup.mode)
+        self.sensor = SensorModel(full_well_e=float(setup.rig["camera"]["full_well_e"]),
+                                  read_noise_e=float(setup.rig["camera"]["read_noise_e"]))
+        self._cache: OrderedDict[float, AnglePrecompute] = OrderedDict()
+        self._cache_size = cache_size
+        self._lock = threading.Lock()
+        self._viewing_rays()
+
+    # viewing rays (static: the camera and the wall do not move) ----------------------------
+    def _viewing_rays(self) -> None:
+        g = self.geometry
+        v, u = np.mgrid[0:self.height, 0:self.width]
+        origins, directions = g.camera.pixel_rays(u.ravel().astype(float), v.ravel().astype(float))
+        crossing = cross_wall(origins, directions, g.front_wall, 1.0, g.n_liquid)
+        self.ray_origins = crossing.inner_points
+        self.ray_directions = np.where(crossing.valid[:, None], crossing.liquid_directions,
+                                       np.array([0.0, 0.0, 1.0]))
+        self.ray_valid = crossing.valid & g.tank.contains(crossing.inner_points, 1e-3)
+        self.ray_exit_mm = np.where(self.ray_valid,
+                                    g.tank.exit_distance(self.ray_origins, self.ray_directions),
+                                    0.0)
+
+    # public API -----------------------------------------------------------------------------
+    def precompute(self, angle_rad: float) -> AnglePrecompute:
+        """The per-pixel tables for turntable angle ``angle_rad`` (cached)."""
+        key = round(float(angle_rad), 12)
+        with self._lock:
+            cached = self._cache.get(key)
+            if cached is not None:
+                self._cache.move_to_end(key)
+                return cached
+            pre = self._precompute(key)
+            self._cache[key] = pre
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+            return pre
+
+    def electrons(self, angle_rad: float, galvo_rad: float, *, laser_on: bool = True,
+                  room_light: bool = False, exposure_s: float | None = None) -> np.ndarray:
+        """Mean signal (electrons, float32, (height, width)) of a frame, before noise."""
+        pre = self.precompute(angle_rad)
+        g = self.geometry
+        scale = np.float32((exposure_s or g.reference_exposure_s) / g.reference_exposure_s)
+        signal = np.full(pre.galvo_lo.shape, np.float32(g.optics["dark_electrons"]))
+        if room_light:
+            signal += pre.ambient
+        if laser_on:
+            signal += self._sheet_signal(pre, float(galvo_rad))
+        return (signal * scale).reshape(self.height, self.width)
+
+    def frame(self, angle_rad: float, galvo_rad: float, rng: np.random.Generator, *,
+              laser_on: bool = True, room_light: bool = False, exposure_s: float | None = None,
+              sensor: SensorModel | None = None) -> np.ndarray:
+        """A noisy ``uint16`` frame (shot + read noise, quantised by ``sensor``)."""
+        mean = self.electrons(angle_rad, galvo_rad, laser_on=laser_on, room_light=room_light,
+                              exposure_s=exposure_s)
+        return expose(mean, sensor or self.sensor, rng)
+
+    def sheet_flux(self, points_mm: np.ndarray, angle_rad: float) -> dict[str, np.ndarray]:
+        """Sheet coordinates and the laser flux (transmitted · spreading · lit) at points."""
+        pre = self.precompute(angle_rad)
+        return self._flux(np.asarray(points_mm, float), pre.shadow)
+
+    # frame evaluation -----------------------------------------------------------------------
+    def _sheet_signal(self, pre: AnglePrecompute, galvo: float) -> np.ndarray:
+        f = (np.float32(galvo) - pre.galvo_lo) / pre.galvo_span * np.float32(NODES - 1)
+        f = np.clip(f, 0.0, NODES - 1.0001)
+        i0 = f.astype(np.int64)
+        w = (f - i0).astype(np.float32)
+        flat = pre.nodes.reshape(-1)
+        base = np.arange(len(i0)) * NODES + i0
+        value = flat[base] * (1 - w) + flat[base + 1] * w
+        scale = np.float32(1.0 / math.sqrt(2.0)) / pre.sigma_galvo
+        window = np.zeros_like(value)
+        for j in range(pre.window_a.shape[1]):
+            a, b = pre.window_a[:, j], pre.window_b[:, j]
+            used = b > a
+            if not used.any():
+                continue
+            window += np.where(used, 0.5 * (erf((b - galvo) * scale) - erf((a - galvo) * scale)),
+                               0.0).astype(np.float32)
+        signal = value * window
+        near = np.abs(pre.hit_galvo - galvo) < 5 * pre.sigma_galvo
+        if near.any():
+            d = (pre.hit_galvo[near] - galvo) / pre.sigma_galvo[near]
+            signal[near] += pre.surface_amp[near] * np.exp(-0.5 * d * d)
+        if pre.speck_index.size:
+            d = (pre.speck_galvo - galvo) / pre.sigma_galvo[pre.speck_index]
+            profile = np.exp(-0.5 * d * d).astype(np.float32)
+            bright = pre.speck_amp > 0
+            np.add.at(signal, pre.speck_index[bright], pre.speck_amp[bright] * profile[bright])
+            dark = ~bright
+            signal[pre.speck_index[dark]] *= 1 + pre.speck_amp[dark] * profile[dark]
+        return signal
+
+    # precomputation -------------------------------------------------------------------------
+    def _scene_meshes(self, angle: float):
+        setup = self.setup
+        mesh = setup.world_mesh(angle)
+        intersector = MeshIntersector(mesh)
+        inclusions = (np.empty((0, 3)), np.empty(0))
+        if "needles" in setup.artifacts and setup.target is None:
+            centres, radii = inclusion_spheres(setup)
+            inclusions = (centres @ turntable_rotation(angle).T, radii)
+        return intersector, inclusions
+
+    def _flux(self, points: np.ndarray, shadow: ShadowTable) -> dict[str, np.ndarray]:
+        g = self.geometry
+        sc = g.projector.sheet_coordinates(points, g.n_liquid)
+        in_fan = np.abs(sc.fan_rad) <= g.projector.fan_half_angle_rad
+        lit = shadow.lit(sc.galvo_rad, sc.fan_rad, sc.liquid_path_mm)
+        transmitted = transmitted_fraction(sc.liquid_path_mm, g.attenuation_per_mm)
+        spreading = g.reference_path_mm / sc.total_path_mm
+        unshadowed = transmitted * spreading * in_fan * sc.valid
+        return {"galvo_rad": sc.galvo_rad, "fan_rad": sc.fan_rad, "flux": unshadowed * lit,
+                "unshadowed": unshadowed, "lit": lit,
+                "transmitted": transmitted, "liquid_path_mm": sc.liquid_path_mm,
+                "liquid_direction": sc.liquid_direction, "in_fan": in_fan}
+
+    def _shadow_table(self, intersector: MeshIntersector, inclusions, galvo_range) -> ShadowTable:
+        g = self.geometry
+        n_g = int(np.clip(2 * self.width, 192, 1600))
+        n_f = int(np.clip(self.height, 96, 960))
+        lo, hi = galvo_range
+        margin = 0.02 * (hi - lo) + 1e-3
+        galvo = np.linspace(lo - margin, hi + margin, n_g)
+        fan = np.linspace(-g.projector.fan_half_angle_rad, g.projector.fan_half_angle_rad, n_f)
+        gg, ff = np.meshgrid(galvo, fan, indexing="ij")
+        rays = g.projector.rays_in_liquid(gg.ravel(), ff.ravel(), g.n_liquid)
+        origins = rays.inner_points
+        dirs = np.where(rays.valid[:, None], rays.liquid_directions, np.array([0.0, 0.0, 1.0]))
+        lengths = np.where(rays.valid, g.tank.exit_distance(origins, dirs), 0.0)
+        first = np.full(len(origins), np.inf)
+        if self.setup.mode == "surface":      # an opaque object (or target) stops the sheet
+            first = intersector.first_hits(origins, dirs, lengths)
+        if len(inclusions[1]):
+            first = np.minimum(first, sphere_first_hits(origins, dirs, *inclusions))
+        return ShadowTable(float(galvo[0]), float(galvo[1] - galvo[0]), float(fan[0]),
+                           float(fan[1] - fan[0]), first.reshape(n_g, n_f))
+
+    def _precompute(self, angle: float) -> AnglePrecompute:
+        g, setup = self.geometry, self.setup
+        intersector, inclusions = self._scene_meshes(angle)
+        n = len(self.ray_origins)
+        o, d, valid = self.ray_origins, self.ray_directions, self.ray_valid
+        exit_mm = self.ray_exit_mm
+        # object crossings along every viewing ray
+        first_hit = np.full(n, np.inf)
+        hit_cell = np.full(n, -1, dtype=np.int64)
+        intervals = np.zeros((n, MAX_INTERVALS, 2))
+        intervals[:, 0, 1] = exit_mm
+        candidates = np.flatnonzero(valid & intersector.candidates(o, d, exit_mm))
+        for i in candidates:
+            s, cells = intersector.hits(o[i], d[i], float(exit_mm[i]))
+            if not s.size:
+                continue
+            first_hit[i], hit_cell[i] = s[0], cells[0]
+            if setup.mode == "surface":
+                intervals[i, 0, 1] = s[0]
+            else:                              # liquid segments between the crossings
+                bounds = np.concatenate([[0.0], s, [exit_mm[i]]])
+                segments = bounds.reshape(-1, 2) if bounds.size % 2 == 0 else \
+                    np.concatenate([bounds, [exit_mm[i]]]).reshape(-1, 2)
+                intervals[i] = 0.0
+                for j, (a, b) in enumerate(segments[:MAX_INTERVALS]):
+                    intervals[i, j] = (a, b)
+        visible_end = np.where(setup.mode == "surface", np.minimum(first_hit, exit_mm), exit_mm)
+        visible_end = np.where(valid, visible_end, 0.0)
+        # galvo range seen by the camera: θ at the wall and at the visible end of each ray
+        ends = g.projector.sheet_coordinates(
+            np.concatenate([o[valid], (o + visible_end[:, None] * d)[valid]]), g.n_liquid).galvo_rad
+        galvo_range = (float(ends.min()), float(ends.max())) if ends.size else (-0.2, 0.2)
+        shadow = self._shadow_table(intersector, inclusions, galvo_range)
+        pre = AnglePrecompute(
+            galvo_lo=np.zeros(n, np.float32), galvo_span=np.ones(n, np.float32),
+            nodes=np.zeros((n, NODES), np.float32),
+            window_a=np.zeros((n, MAX_INTERVALS), np.float32),
+            window_b=np.zeros((n, MAX_INTERVALS), np.float32),
+            sigma_galvo=np.ones(n, np.float32), hit_galvo=np.full(n, np.nan, np.float32),
+            surface_amp=np.zeros(n, np.float32), ambient=np.zeros(n, np.float32),
+            speck_index=np.empty(0, np.int64), speck_galvo=np.empty(0, np.float32),
+            speck_amp=np.empty(0, np.float32), shadow=shadow, first_hit_mm=first_hit)
+        blocks = [slice(start, min(start + CHUNK, n)) for start in range(0, n, CHUNK)]
+        # blocks write disjoint rows; numpy releases the GIL, so the cores share the work
+        with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+            list(pool.map(lambda b: self._precompute_block(pre, b, visible_end[b], intervals[b]),
+                          blocks))
+        self._surface_terms(pre, intersector, angle)
+        self._specks(pre, visible_end)
+        pre.hit_galvo[~np.isfinite(pre.hit_galvo)] = np.nan
+        log.debug("precomputed angle %.4f rad: %d pixels, %d object candidates", angle, n,
+                  len(candidates))
+        return pre
+
+    def _precompute_block(self, pre: AnglePrecompute, block: slice, end: np.ndarray,
+                          intervals: np.ndarray) -> None:
+        g = self.geometry
+        o, d = self.ray_origins[block], self.ray_directions[block]
+        valid = self.ray_valid[block] & (end > 1e-6)
+        m = len(o)
+        # coarse θ(s) along each ray, made monotonic (it is, for both rig layouts)
+        s_coarse = end[:, None] * np.linspace(0.0, 1.0, COARSE_SAMPLES)[None, :]
+        pts = o[:, None, :] + s_coarse[..., None] * d[:, None, :]
+        theta = g.projector.sheet_coordinates(pts, g.n_liquid).galvo_rad
+        grad_coarse = self._galvo_gradient_norm(pts.reshape(-1, 3), theta.reshape(-1)
+                                                ).reshape(theta.shape)
+        theta = np.maximum.accumulate(theta, axis=1)
+        lo, hi = theta[:, 0], theta[:, -1]
+        span = np.where(hi - lo > 1e-9, hi - lo, 1e-9)
+        targets = lo[:, None] + span[:, None] * np.linspace(0.0, 1.0, NODES)[None, :]
+        s_nodes = np.zeros((m, NODES))
+        slope = np.full((m, NODES), 1e-9)
+        grad_nodes = np.zeros((m, NODES))
+        for k in range(COARSE_SAMPLES - 1):
+            t0, t1 = theta[:, k:k + 1], theta[:, k + 1:k + 2]
+            inside = (targets >= t0) & (targets <= t1)
+            dt = np.where(t1 - t0 > 1e-15, t1 - t0, 1e-15)
+            frac = (targets - t0) / dt
+            ds = (s_coarse[:, k + 1] - s_coarse[:, k])[:, None]
+            s_nodes = np.where(inside, s_coarse[:, k:k + 1] + frac * ds, s_nodes)
+            slope = np.where(inside, dt / np.where(ds > 0, ds, 1.0), slope)
+            grad_nodes = np.where(inside, grad_coarse[:, k:k + 1] * (1 - frac)
+                                  + grad_coarse[:, k + 1:k + 2] * frac, grad_nodes)
+        nodes = o[:, None, :] + s_nodes[..., None] * d[:, None, :]
+        flux = self._flux(nodes, pre.shadow)
+        # nodes keep the smooth part; shadow edges become exact window bounds (below)
+        smooth = flux["unshadowed"]
+        lit = flux["lit"] >= 0.5
+        # |∇θ| along the ray: the sheet σ in θ and the 1/cos path-length factor |∇θ| / |dθ/ds|
+        grad_norm = grad_coarse.mean(axis=1)
+        inv_cos = np.minimum(grad_nodes / np.abs(slope), 1.0 / MIN_COS)
+        value = g.peak_electrons * smooth * inv_cos
+        value[~valid] = 0.0
+        pre.nodes[block] = value.astype(np.float32)
+        pre.galvo_lo[block] = lo.astype(np.float32)
+        pre.galvo_span[block] = span.astype(np.float32)
+        pre.sigma_galvo[block] = np.maximum(g.sheet_sigma_mm * grad_norm, 1e-9).astype(np.float32)
+        # visible θ-intervals from the distance intervals (θ(s) by the coarse samples)
+        visible_a = np.stack([self._theta_at(intervals[:, j, 0], s_coarse, theta)
+                              for j in range(MAX_INTERVALS)], axis=1)
+        visible_b = np.stack([self._theta_at(intervals[:, j, 1], s_coarse, theta)
+                              for j in range(MAX_INTERVALS)], axis=1)
+        used = valid[:, None] & (intervals[:, :, 1] > intervals[:, :, 0])
+        window_a = np.where(used, visible_a, 0.0)
+        window_b = np.where(used, visible_b, 0.0)
+        dark = valid & ~lit.any(axis=1)
+        window_a[dark] = window_b[dark] = 0.0
+        mixed = np.flatnonzero(valid & lit.any(axis=1) & ~lit.all(axis=1))
+        if mixed.size:
+            self._split_at_shadow_edges(pre, mixed, o, d, s_nodes, lit, targets,
+                                        window_a, window_b)
+        pre.window_a[block] = window_a.astype(np.float32)
+        pre.window_b[block] = window_b.astype(np.float32)
+
+    def _split_at_shadow_edges(self, pre, rows, o, d, s_nodes, lit, targets, window_a,
+                               window_b) -> None:
+        """Cut the visible windows of ``rows`` where the ray enters or leaves a shadow.
+
+        Each change of the lit state between two nodes is refined by bisection along the ray
+        to the exact shadow boundary, so edges stay sharp whatever the node spacing.
+        """
+        g = self.geometry
+        change = lit[rows, 1:] != lit[rows, :-1]
+        r_idx, m_idx = np.nonzero(change)
+        pix = rows[r_idx]
+        s_lo, s_hi = s_nodes[pix, m_idx], s_nodes[pix, m_idx + 1]
+        lit_lo = lit[pix, m_idx]
+        for _ in range(EDGE_BISECTIONS):
+            s_mid = 0.5 * (s_lo + s_hi)
+            pts = o[pix] + s_mid[:, None] * d[pix]
+            mid_lit = self._flux(pts, pre.shadow)["lit"] >= 0.5
+            same = mid_lit == lit_lo
+            s_lo, s_hi = np.where(same, s_mid, s_lo), np.where(same, s_hi, s_mid)
+        edge = 0.5 * (s_lo + s_hi)
+        edge_theta = g.projector.sheet_coordinates(o[pix] + edge[:, None] * d[pix],
+                                                   g.n_liquid).galvo_rad
+        for r in np.unique(r_idx):
+            p = rows[r]
+            mine = r_idx == r
+            edges, rising = edge_theta[mine], ~lit_lo[mine]
+            runs, start = [], (targets[p, 0] if lit[p, 0] else None)
+            for theta_e, up in zip(edges, rising):
+                if up:
+                    start = theta_e
+                elif start is not None:
+                    runs.append((start, theta_e))
+                    start = None
+            if start is not None:
+                runs.append((start, targets[p, -1] + 1.0))
+            windows = []
+            for a, b in zip(window_a[p], window_b[p]):
+                if b <= a:
+                    continue
+                for ra, rb in runs:
+                    lo_, hi_ = max(a, ra), min(b, rb)
+                    if hi_ > lo_:
+                        windows.append((lo_, hi_))
+            window_a[p] = window_b[p] = 0.0
+            for j, (a, b) in enumerate(windows[:MAX_INTERVALS]):
+                window_a[p, j], window_b[p, j] = a, b
+
+    def _galvo_gradient_norm(self, points: np.ndarray, theta: np.ndarray,
+                             step: float = 0.02) -> np.ndarray:
+        """|∇θ| (rad/mm) of the sheet coordinate at points (θ given), forward differences."""
+        g = self.geometry
+        total = np.zeros(len(points))
+        for e in np.eye(3):
+            diff = g.projector.sheet_coordinates(points + step * e, g.n_liquid).galvo_rad - theta
+            total += (diff / step) ** 2
+        return np.sqrt(total)
+
+    @staticmethod
+    def _theta_at(s: np.ndarray, s_coarse: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """θ at distances ``s`` by linear interpolation of each ray's coarse samples."""
+        end = s_coarse[:, -1]
+        frac = np.where(end > 0, np.clip(s / np.where(end > 0, end, 1.0), 0.0, 1.0), 0.0)
+        pos = frac * (COARSE_SAMPLES - 1)
+        k = np.minimum(pos.astype(np.int64), COARSE_SAMPLES - 2)
+        w = pos - k
+        rows = np.arange(len(s))
+        return theta[rows, k] * (1 - w) + theta[rows, k + 1] * w
+
+    def _surface_terms(self, pre: AnglePrecompute, intersector: MeshIntersector,
+                       angle: float) -> None:
+        g, setup = self.geometry, self.setup
+        optics = g.optics
+        hit = np.isfinite(pre.first_hit_mm)
+        idx = np.flatnonzero(hit)
+        o, d = self.ray_origins[idx], self.ray_directions[idx]
+        points = o + pre.first_hit_mm[idx, None] * d
+        cells = np.array([0] * len(idx), dtype=np.int64)
+        if len(idx):
+            # the cell of the first hit is recovered by re-querying (cheap for hit rays only)
+            cells = np.array([intersector.hits(o[k], d[k],
+                                               float(pre.first_hit_mm[i]) + 1e-3)[1][0]
+                              for k, i in enumerate(idx)], dtype=np.int64)
+        normals = intersector.cell_normals[cells] if len(idx) else np.empty((0, 3))
+        normals = np.where((np.sum(normals * d, axis=1) > 0)[:, None], -normals, normals)
+        # room light (Lambert) with the albedo of the object or the printed target
+        if setup.target is not None:
+            local = points @ turntable_rotation(angle)       # world → target frame
+            albedo = setup.target.albedo_at(local)
+        else:
+            albedo = np.full(len(idx), float(optics["object_albedo"]))
+        shade = 0.35 + 0.65 * np.clip(normals @ ROOM_LIGHT, 0.0, None)
+        ambient = np.full(len(pre.ambient), float(optics["background_albedo"]))
+        ambient[idx] = albedo * shade
+        pre.ambient[:] = (ambient * float(optics["ambient_electrons"])
+                          * self.ray_valid).astype(np.float32)
+        if setup.mode != "surface" or not len(idx):
+            return
+        flux = self._flux(points, pre.shadow)
+        incident = flux["liquid_direction"]
+        cos_i = np.clip(-np.sum(incident * normals, axis=1), 0.0, 1.0)
+        lit_flux = flux["flux"] * (cos_i > 0)
+        pre.hit_galvo[idx] = flux["galvo_rad"].astype(np.float32)
+        amp = np.zeros(len(idx))
+        if "bright_line" in setup.artifacts:
+            amp += BRIGHT_LINE_STRENGTH * g.peak_electrons * lit_flux * cos_i * albedo
+        if "reflections" in setup.artifacts:
+            reflected = incident - 2 * np.sum(incident * normals, axis=1)[:, None] * normals
+            lobe = np.clip(np.sum(reflected * -d, axis=1), 0.0, 1.0) ** 40
+            amp += (SPECULAR_STRENGTH * float(optics["longpass_leak"]) * g.peak_electrons
+                    * lit_flux * lobe)
+        pre.surface_amp[idx] = amp.astype(np.float32)
+
+    def _specks(self, pre: AnglePrecompute, visible_end: np.ndarray) -> None:
+        """Suspended particles (bright) and bubbles (dark), fixed in the liquid (seed §3.6.2)."""
+        if "particles" not in self.setup.artifacts:
+            return
+        g = self.geometry
+        rng = np.random.default_rng([int(self.setup.seed), 11])
+        n = len(self.ray_origins)
+        count = max(8, int(0.002 * n))
+        pixels = rng.integers(0, n, count)
+        depth = rng.uniform(0.0, 1.0, count) * self.ray_exit_mm[pixels]
+        kind_bubble = rng.uniform(size=count) < 0.35
+        strength = rng.uniform(1.0, 4.0, count)
+        visible = self.ray_valid[pixels] & (depth < visible_end[pixels])
+        pixels, depth, kind_bubble, strength = (pixels[visible], depth[visible],
+                                                kind_bubble[visible], strength[visible])
+        points = self.ray_origins[pixels] + depth[:, None] * self.ray_directions[pixels]
+        flux = self._flux(points, pre.shadow)
+        amp = np.where(kind_bubble, -0.9, strength * g.peak_electrons * flux["flux"])
+        pre.speck_index = pixels.astype(np.int64)
+        pre.speck_galvo = flux["galvo_rad"].astype(np.float32)
+        pre.speck_amp = amp.astype(np.float32)
+
+
+# --- shared renderers ---------------------------------------------------------------------
+
+_renderers: OrderedDict[tuple, RigRenderer] = OrderedDict()
+_renderers_lock = threading.Lock()
+
+
+def shared_renderer(setup: SceneSetup, width: int, height: int) -> RigRenderer:
+    """A renderer for ``setup`` at this resolution, shared by every camera that asks (LRU 4)."""
+    key = (setup.key, int(width), int(height))
+    with _renderers_lock:
+        renderer = _renderers.get(key)
+        if renderer is None:
+            renderer = _renderers[key] = RigRenderer(setup, width, height)
+        _renderers.move_to_end(key)
+        while len(_renderers) > 4:
+            _renderers.popitem(last=False)
+        return renderer

@@ -1,0 +1,101 @@
+"""What is in the tank: the rig, the mounted object or calibration target, mode, artifacts.
+
+`SceneSetup` is immutable and JSON-able (stored in sessions and device profiles); its `key`
+identifies it for the renderer's caches.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import pyvista as pv
+
+from processing.rig.description import MODES, RigError, load_rig
+from processing.rig.shapes import object_mesh, place_on_turntable, rotate_on_turntable
+from processing.rig.target import CalibrationTarget
+
+ARTIFACTS = ("reflections", "bright_line", "particles", "needles")
+DEFAULT_OBJECT = "sphere"
+DEFAULT_SIZE_MM = 40.0
+
+
+@dataclass(frozen=True, eq=False)
+class SceneSetup:
+    """The rig (full nested dict), what is mounted, the scan mode, artifacts and seed.
+
+    ``target`` set: the calibration target is mounted instead of ``object``.
+    """
+
+    rig: dict[str, Any] = field(default_factory=load_rig)
+    object: str = DEFAULT_OBJECT
+    size_mm: float = DEFAULT_SIZE_MM
+    mode: str = "surface"
+    artifacts: tuple[str, ...] = ()
+    seed: int = 0
+    target: CalibrationTarget | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise RigError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        unknown = sorted(set(self.artifacts) - set(ARTIFACTS))
+        if unknown:
+            raise RigError(f"unknown artifact {unknown[0]!r}; artifacts: {', '.join(ARTIFACTS)}")
+        if not (isinstance(self.size_mm, (int, float)) and self.size_mm > 0):
+            raise RigError(f"size_mm must be a positive number, got {self.size_mm!r}")
+        object.__setattr__(self, "artifacts", tuple(sorted(set(self.artifacts))))
+
+    def with_changes(self, **changes: Any) -> SceneSetup:
+        return replace(self, **changes)
+
+    @property
+    def label(self) -> str:
+        return f"target:{self.target.kind}" if self.target else self.object
+
+    def to_json(self) -> dict[str, Any]:
+        return {"rig": self.rig, "object": self.object, "size_mm": self.size_mm,
+                "mode": self.mode, "artifacts": list(self.artifacts), "seed": self.seed,
+                "target": self.target.to_json() if self.target else None}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> SceneSetup:
+        target = data.get("target")
+        return cls(rig=load_rig(data.get("rig") or {}), object=data.get("object", DEFAULT_OBJECT),
+                   size_mm=float(data.get("size_mm", DEFAULT_SIZE_MM)),
+                   mode=data.get("mode", "surface"),
+                   artifacts=tuple(data.get("artifacts", ())), seed=int(data.get("seed", 0)),
+                   target=CalibrationTarget(**target) if target else None)
+
+    @property
+    def key(self) -> str:
+        return json.dumps(self.to_json(), sort_keys=True, separators=(",", ":"))
+
+    # geometry ------------------------------------------------------------------------------
+    def mounted_mesh(self) -> pv.PolyData:
+        """The mounted object (or target) at turntable angle 0, world millimetres."""
+        return _mounted_mesh(self.object, float(self.size_mm),
+                             json.dumps(self.target.to_json()) if self.target else "").copy()
+
+    def world_mesh(self, angle_rad: float) -> pv.PolyData:
+        """The mounted object turned with the table to ``angle_rad``."""
+        return rotate_on_turntable(self.mounted_mesh(), angle_rad)
+
+
+@lru_cache(maxsize=8)
+def _mounted_mesh(object_spec: str, size_mm: float, target_json: str) -> pv.PolyData:
+    if target_json:
+        return CalibrationTarget(**json.loads(target_json)).mesh()
+    return place_on_turntable(object_mesh(object_spec), size_mm)
+
+
+def inclusion_spheres(setup: SceneSetup, count: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Small opaque inclusions (centres at angle 0, radii) inside the object (seed §3.6.2)."""
+    rng = np.random.default_rng([int(setup.seed), 3])
+    mesh = setup.mounted_mesh()
+    low, high = np.asarray(mesh.bounds[0::2]), np.asarray(mesh.bounds[1::2])
+    centre, half = (low + high) / 2, (high - low) / 2
+    points = centre + rng.uniform(-0.45, 0.45, (count, 3)) * half
+    radii = rng.uniform(0.25, 0.5, count)
+    return points, radii

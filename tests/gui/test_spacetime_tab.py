@@ -1,0 +1,64 @@
+"""Space-time tab: a sweep runs off the GUI thread into a session and its frames are shown."""
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+import tomli_w
+
+from processing.io.session import open_session
+from resources import VIRTUAL_PROFILE
+
+
+@pytest.fixture
+def small_studio(make_studio, tmp_path):
+    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
+    data["camera"].update(width=160, height=120)
+    data["turntable"].update(speed_deg_per_s=720.0)
+    path = tmp_path / "small.toml"
+    path.write_text(tomli_w.dumps(data))
+    return make_studio(profile=str(path), tab=1)
+
+
+def spacetime_tab(window):
+    from widgets.spacetime.tab import SpaceTimeTab
+    return window.findChild(SpaceTimeTab)
+
+
+def test_a_sweep_records_a_session_and_the_view_shows_its_frames(qtbot, small_studio):
+    tab = spacetime_tab(small_studio)
+    tab.sheets_spin.setValue(12)
+    plan = tab.start_sweep()
+    assert not tab.start_button.isEnabled() and tab.stop_button.isEnabled()
+    with qtbot.waitSignal(plan.task.finished, timeout=60000):
+        pass
+    qtbot.waitUntil(lambda: tab.view.shown_index == 11, timeout=5000)
+    assert tab.start_button.isEnabled()
+    shown = tab.view.image_item.image
+    assert shown.shape == (120, 160)
+    folder = tab.session_label.text().split("recording into ")[1].split(" —")[0]
+    reader = open_session(folder)
+    assert reader.complete and reader.frames_written == 12
+    np.testing.assert_array_equal(reader.read_frame(11), shown)
+    assert reader.plan["scene"]["object"] == "sphere"
+
+
+def test_mounting_an_object_changes_the_rig_scene(qtbot, small_studio):
+    tab = spacetime_tab(small_studio)
+    tab.object_combo.setCurrentText("goblet")
+    tab.mode_combo.setCurrentText("volume")
+    tab.size_spin.setValue(30.0)
+    tab.mount_object()
+    qtbot.waitUntil(lambda: tab.object_status.text().startswith("mounted"), timeout=20000)
+    setup = tab._rig_scene().setup()
+    assert (setup.object, setup.mode, setup.size_mm) == ("goblet", "volume", 30.0)
+
+
+def test_live_view_streams_frames_and_stops(qtbot, small_studio):
+    tab = spacetime_tab(small_studio)
+    tab.live_button.setChecked(True)
+    qtbot.waitUntil(lambda: tab.view.shown_index >= 3, timeout=30000)
+    tab.live_button.setChecked(False)
+    camera = small_studio.context.devices.manager.device("camera")
+    qtbot.waitUntil(lambda: not camera.streaming, timeout=5000)

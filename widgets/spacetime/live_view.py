@@ -1,0 +1,81 @@
+"""A camera image shown at GUI rate: pyqtgraph ImageItem with fixed levels.
+
+The view never waits for frames: a QTimer pulls the newest frame from a `FrameSource`
+(anything with ``get() -> (index, frame)``) and only redraws when the index changed.
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QTimer, Signal
+from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+
+DISPLAY_INTERVAL_MS = 40          # 25 Hz
+
+
+class FrameSource(Protocol):
+    def get(self) -> tuple[int, object | None]: ...
+
+
+class LiveImageView(QWidget):
+    """Shows the latest frame of a source with fixed levels (0 … ``white_level``)."""
+
+    frame_shown = Signal(int)
+
+    def __init__(self, parent: QWidget | None = None, white_level: float = 4095.0):
+        super().__init__(parent)
+        self._plot = pg.PlotWidget()
+        self._plot.setAspectLocked(True)
+        self._plot.invertY(True)
+        self._plot.hideAxis("left")
+        self._plot.hideAxis("bottom")
+        self.image_item = pg.ImageItem(axisOrder="row-major")
+        self.image_item.setLevels((0.0, white_level))
+        self._plot.addItem(self.image_item)
+        self.caption = QLabel("no frame yet")
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self._plot, 1)
+        layout.addWidget(self.caption)
+        self._source: FrameSource | None = None
+        self._shown_index = -1
+        self.timer = QTimer(self)
+        self.timer.setInterval(DISPLAY_INTERVAL_MS)
+        self.timer.timeout.connect(self.refresh)
+
+    def set_white_level(self, level: float) -> None:
+        self.image_item.setLevels((0.0, float(level)))
+
+    def set_source(self, source: FrameSource | None) -> None:
+        self._source = source
+        self._shown_index = -1
+        if source is not None and not self.timer.isActive():
+            self.timer.start()
+
+    @property
+    def shown_index(self) -> int:
+        return self._shown_index
+
+    def refresh(self) -> None:
+        """Draw the source's newest frame if it is new (called by the timer)."""
+        if self._source is None:
+            return
+        index, frame = self._source.get()
+        if frame is None or index == self._shown_index:
+            return
+        image = np.asarray(frame.image)
+        self.image_item.setImage(image, autoLevels=False)
+        self._shown_index = index
+        extra = getattr(frame.meta, "extra", None) or {}
+        details = []
+        if "sheet" in extra:
+            details.append(f"sheet {extra['sheet']:g}")
+        if "turntable_angle_rad" in extra:
+            details.append(f"turntable {np.degrees(extra['turntable_angle_rad']):.1f}°")
+        if "laser_on" in extra:
+            details.append("laser on" if extra["laser_on"] else "laser off")
+        self.caption.setText(f"frame {index}: {image.shape[1]}×{image.shape[0]}"
+                             + (", " + ", ".join(details) if details else ""))
+        self.frame_shown.emit(index)
