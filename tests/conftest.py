@@ -56,6 +56,7 @@ def isolated_settings(tmp_path_factory):
     """QSettings of the tests go to a temporary folder, never the user's."""
     folder = tmp_path_factory.mktemp("settings")
     os.environ["XDG_CONFIG_HOME"] = str(folder)
+    os.environ["LTSTUDIO_SESSIONS_DIR"] = str(tmp_path_factory.mktemp("sessions"))
     try:
         from PySide6.QtCore import QSettings
     except ImportError:  # pure tests may run without Qt

@@ -161,10 +161,7 @@ def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: Sce
 
 def _camera_settings(setup: SceneSetup, width: int, height: int, *, target: str | None = None
                      ) -> dict[str, Any]:
-    settings: dict[str, Any] = {"width": width, "height": height, "seed": setup.seed,
-                                "rig": setup.rig, "object": setup.object,
-                                "size_mm": setup.size_mm, "mode": setup.mode,
-                                "artifacts": list(setup.artifacts)}
+    settings: dict[str, Any] = {"width": width, "height": height, **setup.camera_settings()}
     if target:
         settings["target"] = target
     return settings

@@ -59,6 +59,15 @@ class SceneSetup:
                 "mode": self.mode, "artifacts": list(self.artifacts), "seed": self.seed,
                 "target": self.target.to_json() if self.target else None}
 
+    def camera_settings(self) -> dict[str, Any]:
+        """The sim-camera profile settings that rebuild this scene (stored in sessions)."""
+        settings: dict[str, Any] = {"seed": self.seed, "rig": self.rig, "object": self.object,
+                                    "size_mm": self.size_mm, "mode": self.mode,
+                                    "artifacts": list(self.artifacts)}
+        if self.target is not None:
+            settings["target"] = self.target.kind
+        return settings
+
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> SceneSetup:
         target = data.get("target")

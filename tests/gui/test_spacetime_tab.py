@@ -62,3 +62,27 @@ def test_live_view_streams_frames_and_stops(qtbot, small_studio):
     tab.live_button.setChecked(False)
     camera = small_studio.context.devices.manager.device("camera")
     qtbot.waitUntil(lambda: not camera.streaming, timeout=5000)
+
+
+def test_a_gui_sweep_stores_the_mounted_object_so_resume_rebuilds_it(qtbot, small_studio):
+    import os
+    from pathlib import Path
+
+    from devices.profile import parse_profile
+
+    tab = spacetime_tab(small_studio)
+    tab.object_combo.setCurrentText("cylinder")
+    tab.size_spin.setValue(25.0)
+    tab.mount_object()
+    qtbot.waitUntil(lambda: tab.object_status.text().startswith("mounted"), timeout=20000)
+    tab.sheets_spin.setValue(4)
+    plan = tab.start_sweep()
+    with qtbot.waitSignal(plan.task.finished, timeout=60000):
+        pass
+    folder = Path(tab.session_label.text().split("recording into ")[1].split(" —")[0])
+    assert folder.parent == Path(os.environ["LTSTUDIO_SESSIONS_DIR"])
+    assert folder.name.startswith("sweep-")
+    reader = open_session(folder)
+    camera = parse_profile(reader.attributes["profile"]).roles["camera"]
+    assert (camera.settings["object"], camera.settings["size_mm"]) == ("cylinder", 25.0)
+    assert camera.settings["width"] == 160

@@ -8,7 +8,6 @@ detection build on it.
 from __future__ import annotations
 
 import math
-import tempfile
 from pathlib import Path
 
 from PySide6.QtCore import QSettings
@@ -20,6 +19,7 @@ from devices.plans.library import dry_run, make_plan
 from processing.io.session import SessionWriter
 from processing.rig.shapes import BUILTIN_SHAPES
 from widgets.common.plan_task import LatestFrame, PlanTask, submit_plan
+from widgets.common.sessions import new_session_folder
 from widgets.common.workflow_tab import WorkflowTab
 from widgets.spacetime.live_view import LiveImageView
 
@@ -156,11 +156,15 @@ class SpaceTimeTab(WorkflowTab):
         spec = {"name": "sweep", "params": {"sheets": self.sheets_spin.value(),
                                             "angles_rad": [math.radians(self.angle_spin.value())]}}
         steps = list(make_plan(spec))
-        folder = Path(tempfile.mkdtemp(prefix="ltstudio-sweep-"))
+        folder = new_session_folder(self.context.settings, "sweep")
         profile = {role: config.to_json() for role, config in
                    self.context.devices.profile.roles.items()}
         scene = self._rig_scene()
-        extra = {"scene": scene.setup().to_json()} if scene is not None else {}
+        extra = {}
+        if scene is not None:     # the mounted object goes into the stored profile: resume rebuilds it
+            setup = scene.setup()
+            profile["camera"].update(setup.camera_settings())
+            extra = {"scene": setup.to_json()}
         writer = SessionWriter.create(folder, profile=profile, plan={**spec, **extra},
                                       capacity=dry_run(steps).captures)
         plan = submit_plan(self.context, steps, name="Space-time sweep", writer=writer,
