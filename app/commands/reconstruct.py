@@ -1,0 +1,127 @@
+"""``ltstudio reconstruct surface SESSION --calibration CALIB.npz --out MESH.ply``.
+
+Detects the first surface in every sweep of a scan session (seed §3.5.2), triangulates it
+through the calibration (§3.4.3), meshes each orientation's organized depth map and merges the
+orientations by their turntable angles into one mesh (PLY, STL or OBJ by the extension);
+optionally writes the depth maps (one TIFF page per orientation, 32-bit float sheet indices).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from app.commands import CommandError, emit
+
+log = logging.getLogger(__name__)
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("reconstruct", help="meshes from scan sessions")
+    sub = parser.add_subparsers(dest="reconstruct_command", metavar="SUBCOMMAND", required=True,
+                                parser_class=type(parser))
+    surface = sub.add_parser("surface", help="surface mesh of a laser-sweep session")
+    surface.add_argument("session", type=Path, metavar="SESSION")
+    surface.add_argument("--calibration", type=Path, required=True, metavar="CALIB.npz")
+    surface.add_argument("--out", type=Path, required=True, metavar="MESH.ply",
+                         help="mesh file: .ply, .stl or .obj")
+    surface.add_argument("--depth-map", type=Path, default=None, metavar="OUT.tif",
+                         help="also write the depth maps (32-bit float TIFF, a page per "
+                              "orientation)")
+    surface.add_argument("--params", type=Path, default=None, metavar="PARAMS.toml",
+                         help="detection parameters (default: resources/presets/detection/"
+                              "default.toml)")
+    surface.add_argument("--dask", action="store_true",
+                         help="detect with dask (blocks of the sweep in parallel)")
+    surface.add_argument("--icp", action="store_true",
+                         help="refine the turntable alignment of the orientations by ICP")
+    surface.add_argument("--json", action="store_true", help="print JSON")
+    surface.set_defaults(func=reconstruct_surface_command)
+
+
+def reconstruct_surface_command(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from processing.calibration.calibration_file import load_calibration
+    from processing.calibration.errors import CalibrationError
+    from processing.io.session import SessionError, open_session
+    from processing.mesh.export import MESH_FORMATS, write_depth_tiff, write_mesh
+    from processing.mesh.merge import merge_scans, to_object_frame
+    from processing.mesh.organized import MeshError
+    from processing.mesh.surface import reconstruct_surface, session_orientations
+    from processing.spacetime.params import (DetectionError, default_params_path,
+                                             load_params)
+
+    if args.out.suffix.lower() not in MESH_FORMATS:
+        raise CommandError(f"--out must end in one of {', '.join(MESH_FORMATS)}, "
+                           f"got {args.out.name}")
+    if args.depth_map is not None and args.depth_map.suffix.lower() not in (".tif", ".tiff"):
+        raise CommandError(f"--depth-map must end in .tif or .tiff, got {args.depth_map.name}")
+    try:
+        params = load_params(args.params or default_params_path())
+        reader = open_session(args.session)
+    except (DetectionError, SessionError) as exc:
+        raise CommandError(str(exc)) from None
+    if reader.frames_written == 0 or reader.frame_shape is None:
+        raise CommandError(f"{args.session}: the session has no frames")
+    height, width = reader.frame_shape[:2]
+    try:
+        calibration = load_calibration(args.calibration)
+    except CalibrationError as exc:
+        raise CommandError(str(exc)) from None
+    if calibration.resolution != (width, height):
+        cw, ch = calibration.resolution
+        raise CommandError(f"{args.calibration}: the calibration is for a {cw}×{ch} camera but "
+                           f"{args.session} has {width}×{height} frames")
+    if len(reader.frame_shape) != 2:
+        raise CommandError(f"{args.session}: frames of shape {reader.frame_shape} are not "
+                           "monochrome (V, U) images")
+    import zarr
+
+    from processing.io.session import FRAMES_NAME
+
+    frames = zarr.open_array(reader.path / FRAMES_NAME, mode="r")  # read range by range
+    try:
+        orientations = session_orientations(reader.frame_records)
+        if not reader.complete:
+            log.warning("%s: the session is incomplete; reconstructing the frames recorded",
+                        args.session)
+        dark = max(float(np.asarray(frames[int(o.frames[len(o.frames) // 2])]).max())
+                   for o in orientations)
+        if dark == 0:
+            raise DetectionError(f"{args.session}: the sweep is all dark (laser off?)")
+        result = reconstruct_surface(frames, orientations, calibration, params,
+                                     use_dask=args.dask,
+                                     progress=lambda text: log.info("%s", text))
+        vertices, faces = result.vertices, result.faces
+        if args.icp and len(result.orientations) > 1:
+            from processing.mesh.icp import refine_alignment
+
+            scans = [o.mesh for o in result.orientations if len(o.mesh.vertices)]
+            transforms = refine_alignment([to_object_frame(s.vertices, s.angle_rad)
+                                           for s in scans], reference_faces=scans[0].faces)
+            vertices, faces = merge_scans(scans, transforms)
+        write_mesh(args.out, vertices, faces)
+        if args.depth_map is not None:
+            depths = np.stack([o.sheet_depth for o in result.orientations])
+            write_depth_tiff(args.depth_map, depths[0] if len(depths) == 1 else depths)
+    except (DetectionError, MeshError, CalibrationError) as exc:
+        raise CommandError(str(exc)) from None
+    data = {"points": int(len(vertices)), "triangles": int(len(faces)),
+            "coverage": result.coverage, "seconds": result.seconds,
+            "mvoxel_per_s": result.mvoxel_per_s, "orientations": len(result.orientations),
+            "out": str(args.out),
+            "depth_map": None if args.depth_map is None else str(args.depth_map)}
+    emit(data, args.json, _text)
+    return 0
+
+
+def _text(data: dict) -> str:
+    lines = [f"{data['out']}: {data['points']} points, {data['triangles']} triangles from "
+             f"{data['orientations']} orientation(s)",
+             f"coverage {data['coverage']:.3f}, {data['seconds']:.1f} s, detection "
+             f"{data['mvoxel_per_s']:.1f} Mvoxel/s"]
+    if data["depth_map"]:
+        lines.append(f"depth maps: {data['depth_map']}")
+    return "\n".join(lines)
+

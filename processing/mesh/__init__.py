@@ -1,0 +1,1 @@
+"""Meshes from organized depth maps, merged by turntable angle, ICP, PLY/STL/OBJ/TIFF export."""

@@ -1,0 +1,138 @@
+"""Detection parameters of the space-time gradient detector (seed §3.5.2), with TOML I/O."""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+SEGMENT_MODES = ("discard", "fill")
+
+
+class DetectionError(ValueError):
+    """Bad detection parameters, bad input stacks, or a sweep where nothing was found."""
+
+
+@dataclass(frozen=True)
+class DetectionParams:
+    """Parameters of `detect_surface` (intensities in camera counts, t in frames).
+
+    Attributes
+    ----------
+    theta_t
+        A candidate is a local minimum of g_t along t with g_t < theta_t (counts/frame, < 0).
+    theta_u
+        Keep candidates with g_u ≤ theta_u (counts/pixel).
+    theta_alpha_deg
+        Keep candidates whose (g_u, g_v) makes an angle ≤ theta_alpha with the laser line
+        direction in the image (angle between lines, 0–90°; 90° keeps everything).
+    laser_direction
+        (l_u, l_v), the laser's propagation direction in the image (normalised on use).
+    median
+        Apply the 3×3×3 median before the gradient.
+    blur_sigma
+        σ (pixels) of a Gaussian blur of each gradient image (0: none).
+    monotonic
+        Keep only surface points whose t strictly decreases along each scanline in the
+        direction of l_u (for transparent objects; see `enforce_monotonic`).
+    n_min
+        Depth-map segments smaller than this are removed (0 or 1: keep all).
+    segment_mode
+        "discard" small segments or "fill" them from the surrounding surface.
+    max_jump
+        Neighbouring depth values further apart than this (frames) belong to different
+        segments, and the mesh breaks there.
+    """
+
+    theta_t: float = -50.0
+    theta_u: float = -2.0
+    theta_alpha_deg: float = 85.0
+    laser_direction: tuple[float, float] = (1.0, 0.0)
+    median: bool = True
+    blur_sigma: float = 0.0
+    monotonic: bool = False
+    n_min: int = 50
+    segment_mode: str = "discard"
+    max_jump: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("theta_t", "theta_u", "theta_alpha_deg", "blur_sigma", "max_jump"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise DetectionError(f"parameter {name} must be a finite number, got {value!r}")
+        if not 0.0 <= self.theta_alpha_deg <= 90.0:
+            raise DetectionError(f"parameter theta_alpha_deg must be within 0 … 90, "
+                                 f"got {self.theta_alpha_deg}")
+        if self.blur_sigma < 0:
+            raise DetectionError(f"parameter blur_sigma must be ≥ 0, got {self.blur_sigma}")
+        if self.max_jump <= 0:
+            raise DetectionError(f"parameter max_jump must be > 0, got {self.max_jump}")
+        direction = tuple(self.laser_direction)
+        if len(direction) != 2 or not all(isinstance(c, (int, float)) and math.isfinite(c)
+                                          for c in direction) or math.hypot(*direction) == 0:
+            raise DetectionError(f"parameter laser_direction must be two finite numbers, not "
+                                 f"both 0, got {self.laser_direction!r}")
+        object.__setattr__(self, "laser_direction", (float(direction[0]), float(direction[1])))
+        if isinstance(self.n_min, bool) or not isinstance(self.n_min, int) or self.n_min < 0:
+            raise DetectionError(f"parameter n_min must be an integer ≥ 0, got {self.n_min!r}")
+        if self.segment_mode not in SEGMENT_MODES:
+            raise DetectionError(f"parameter segment_mode must be one of {SEGMENT_MODES}, "
+                                 f"got {self.segment_mode!r}")
+        for name in ("median", "monotonic"):
+            if not isinstance(getattr(self, name), bool):
+                raise DetectionError(f"parameter {name} must be true or false, "
+                                     f"got {getattr(self, name)!r}")
+
+    @property
+    def laser_unit(self) -> tuple[float, float]:
+        lu, lv = self.laser_direction
+        norm = math.hypot(lu, lv)
+        return (lu / norm, lv / norm)
+
+    def with_changes(self, **changes: Any) -> DetectionParams:
+        """A copy with some parameters changed (validated)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["laser_direction"] = list(self.laser_direction)
+        return data
+
+
+def params_from_mapping(mapping: dict[str, Any], source: str = "parameters") -> DetectionParams:
+    """Parameters from a mapping (a TOML ``[detection]`` table or the whole document)."""
+    table = mapping.get("detection", mapping)
+    if not isinstance(table, dict):
+        raise DetectionError(f"{source}: [detection] must be a table")
+    known = {f.name for f in fields(DetectionParams)}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise DetectionError(f"{source}: unknown detection parameter(s) {', '.join(unknown)}; "
+                             f"known: {', '.join(sorted(known))}")
+    values = dict(table)
+    if "laser_direction" in values:
+        values["laser_direction"] = tuple(values["laser_direction"])
+    try:
+        return DetectionParams(**values)
+    except DetectionError as exc:
+        raise DetectionError(f"{source}: {exc}") from None
+
+
+def load_params(path: str | Path) -> DetectionParams:
+    """Read detection parameters from a TOML file (see resources/presets/detection/)."""
+    path = Path(path)
+    try:
+        mapping = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DetectionError(f"{path}: no such parameter file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise DetectionError(f"{path}: not a readable TOML file ({exc})") from None
+    return params_from_mapping(mapping, str(path))
+
+
+def default_params_path() -> Path:
+    """The shipped default preset."""
+    return Path(__file__).resolve().parents[2] / "resources" / "presets" / "detection" \
+        / "default.toml"

@@ -1,0 +1,141 @@
+"""Space-time surface detection against analytic sweeps with a known depth map."""
+import numpy as np
+import pytest
+import zarr
+
+from processing.spacetime.detection import LAG, SurfaceDetector, detect_surface
+from processing.spacetime.out_of_core import (IndexedFrames, detect_surface_chunked,
+                                              detect_surface_dask)
+from processing.spacetime.params import (DetectionError, DetectionParams, default_params_path,
+                                         load_params, params_from_mapping)
+from processing.spacetime.reference import detect_surface_reference
+from processing.spacetime.synthetic import render_frame, synthetic_stack, true_depth
+
+SHAPE = (72, 96)
+PARAMS = DetectionParams(n_min=20)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return synthetic_stack(SHAPE, 48, kind="sphere", seed=1)
+
+
+@pytest.mark.parametrize("kind", ["plane", "sphere"])
+def test_depth_matches_the_analytic_surface(kind):
+    stack, truth = synthetic_stack(SHAPE, 48, kind=kind, seed=2)
+    result = detect_surface(stack, PARAMS)
+    error = result.depth - truth
+    found = np.isfinite(result.depth)
+    assert not (found & np.isnan(truth)).any()                 # nothing where no surface
+    # sub-frame precision: the surface is placed to a small fraction of a frame
+    assert np.sqrt(np.nanmean(error ** 2)) < 0.15
+    # surface points whose t is well inside the sweep are found
+    inside = np.isfinite(truth) & (truth > 3) & (truth < 44)
+    assert (found & inside).sum() / inside.sum() > 0.9
+
+
+def test_fast_equals_reference_exactly(sphere):
+    stack, _ = sphere
+    for params in (PARAMS, PARAMS.with_changes(blur_sigma=1.0),
+                   PARAMS.with_changes(median=False, theta_u=-1.0),
+                   PARAMS.with_changes(monotonic=True, segment_mode="fill")):
+        fast = detect_surface(stack, params)
+        reference = detect_surface_reference(stack, params)
+        assert np.array_equal(fast.depth_raw, reference.depth_raw, equal_nan=True)
+        assert np.array_equal(fast.depth, reference.depth, equal_nan=True)
+        assert fast.points > 1000
+
+
+def test_input_stack_is_not_modified(sphere):
+    stack, _ = sphere
+    before = stack.copy()
+    detect_surface(stack, PARAMS)
+    assert np.array_equal(stack, before)
+
+
+def test_streaming_equals_batch_and_lags_LAG_frames(sphere):
+    stack, _ = sphere
+    batch = detect_surface(stack, PARAMS)
+    detector = SurfaceDetector(SHAPE, stack.dtype, PARAMS, workers=1)
+    emitted = {}
+    for t, frame in enumerate(stack):
+        for found in detector.push(frame):
+            assert found.t == t - LAG                    # final exactly LAG frames later
+            emitted[found.t] = found
+    tail, streamed = detector.finish()
+    for found in tail:
+        emitted[found.t] = found
+    assert np.array_equal(streamed.depth_raw, batch.depth_raw, equal_nan=True)
+    assert np.array_equal(streamed.depth, batch.depth, equal_nan=True)
+    rebuilt = np.full(SHAPE, np.nan, np.float32)
+    for found in emitted.values():
+        rebuilt[found.v, found.u] = found.depth
+    assert np.array_equal(rebuilt, batch.depth_raw, equal_nan=True)
+
+
+def test_out_of_core_chunked_and_dask_equal_batch(sphere, tmp_path):
+    stack, _ = sphere
+    store = zarr.create_array(store=str(tmp_path / "f.zarr"), shape=stack.shape,
+                              chunks=(1, *SHAPE), dtype="uint16")
+    store[:] = stack
+    batch = detect_surface(stack, PARAMS)
+    for result in (detect_surface_chunked(store, PARAMS, chunk_frames=5),
+                   detect_surface_dask(store, PARAMS, block_frames=7, workers=2),
+                   detect_surface_dask(stack, PARAMS, block_frames=1, workers=1),
+                   detect_surface_dask(IndexedFrames(store, range(len(stack))), PARAMS,
+                                       block_frames=11)):
+        assert np.array_equal(result.depth, batch.depth, equal_nan=True)
+
+
+def test_all_dark_sweep_finds_nothing():
+    stack = np.full((10, *SHAPE), 70, np.uint16)
+    assert detect_surface(stack, PARAMS).points == 0
+
+
+def test_rising_edges_are_not_surfaces():
+    # the sheet *entering* the view (dark → bright) has g_t > 0: no detection
+    depth = true_depth(SHAPE, 40, kind="plane")
+    frames = np.stack([4000 - render_frame(depth, t, noise=0) for t in range(40)])
+    assert detect_surface(frames.astype(np.uint16), PARAMS).points == 0
+
+
+def test_theta_u_rejects_edges_against_the_laser():
+    stack, _ = synthetic_stack(SHAPE, 48, kind="plane", seed=3)
+    mirrored = np.ascontiguousarray(stack[:, :, ::-1])       # the drop now runs along −u
+    assert detect_surface(mirrored, PARAMS).points == 0
+    flipped = PARAMS.with_changes(laser_direction=(-1.0, 0.0), theta_u=1e9)
+    assert detect_surface(mirrored, flipped).points > 1000
+
+
+def test_small_caustic_patch_is_removed():
+    stack, truth = synthetic_stack(SHAPE, 40, kind="plane", seed=4)
+    stack = stack.copy()
+    # a small bright-then-dark patch in front of the surface (a caustic), 4×4 pixels
+    stack[:8, 10:14, 40:44] = 3000
+    stack[8:, 10:14, 40:44] = np.minimum(stack[8:, 10:14, 40:44], 200)
+    raw = detect_surface(stack, PARAMS.with_changes(n_min=0))
+    assert np.isfinite(raw.depth[10:14, 40:44]).any()
+    assert (raw.depth[10:14, 40:44] < truth[10:14, 40:44] - 5).any()
+    filtered = detect_surface(stack, PARAMS.with_changes(n_min=30))
+    assert not (filtered.depth[10:14, 40:44] < truth[10:14, 40:44] - 5).any()
+
+
+def test_bad_parameters_and_stacks():
+    with pytest.raises(DetectionError, match="theta_alpha_deg"):
+        DetectionParams(theta_alpha_deg=120)
+    with pytest.raises(DetectionError, match="segment_mode"):
+        DetectionParams(segment_mode="erase")
+    with pytest.raises(DetectionError, match="n_min"):
+        DetectionParams(n_min=-1)
+    with pytest.raises(DetectionError, match="laser_direction"):
+        DetectionParams(laser_direction=(0, 0))
+    with pytest.raises(DetectionError, match="unknown"):
+        params_from_mapping({"detection": {"theta_q": 1}})
+    with pytest.raises(DetectionError, match="at least 3"):
+        detect_surface(np.zeros((2, 8, 8), np.uint16))
+    with pytest.raises(DetectionError, match="integer"):
+        detect_surface(np.zeros((5, 8, 8), np.float32))
+
+
+def test_default_preset_is_the_default_parameters():
+    assert load_params(default_params_path()) == DetectionParams()
