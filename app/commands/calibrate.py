@@ -1,4 +1,4 @@
-"""``ltstudio calibrate intrinsics IMAGES…`` and ``ltstudio calibrate bench``."""
+"""``ltstudio calibrate intrinsics IMAGES…``, ``calibrate scanner SESSION`` and ``calibrate bench``."""
 from __future__ import annotations
 
 import argparse
@@ -35,6 +35,20 @@ def register(subparsers) -> None:
                       help="drop views with RMS > K × median RMS and fit again")
     intr.add_argument("--json", action="store_true", help="print JSON")
     intr.set_defaults(func=calibrate_intrinsics_command)
+    scan = sub.add_parser("scanner", help="rays and sheets from a calibration session")
+    scan.add_argument("session", type=Path, metavar="SESSION",
+                      help="a session of the calibration_captures plan (e.g. from "
+                           "`ltstudio simulate calibration`)")
+    scan.add_argument("--out", type=Path, required=True, metavar="CALIB.npz")
+    scan.add_argument("--target", metavar="NAME|FILE", default=None,
+                      help="target definition (default: the one the session names)")
+    scan.add_argument("--sheet-edge", choices=("falling", "rising"), default="falling",
+                      help="which way a sheet's glow ends on the target in the image "
+                           "(falling: towards image right, the virtual rig)")
+    scan.add_argument("--no-baseline", action="store_true",
+                      help="skip the pinhole-camera / planar-sheet baseline")
+    scan.add_argument("--json", action="store_true", help="print JSON")
+    scan.set_defaults(func=calibrate_scanner_command)
     bench = sub.add_parser("bench", help="time triangulation of whole frames")
     bench.add_argument("--width", type=int, default=1280)
     bench.add_argument("--height", type=int, default=960)
@@ -85,6 +99,44 @@ def _intrinsics_text(data: dict[str, Any]) -> str:
              "dist        " + " ".join(f"{v:.4f}" for v in data["dist"]) + "  (k1 k2 p1 p2 k3)"]
     for rejected in data["views_rejected"]:
         lines.append(f"rejected    {rejected['view']}: {rejected['reason']}")
+    return "\n".join(lines)
+
+
+def calibrate_scanner_command(args: argparse.Namespace) -> int:
+    from processing.calibration.scanner_session import fit_session
+
+    try:
+        result = fit_session(args.session, args.out, target=args.target,
+                             sheet_edge=args.sheet_edge, baseline=not args.no_baseline)
+    except CalibrationError as exc:
+        raise CommandError(str(exc)) from None
+    emit(result, args.json, _scanner_text)
+    return 0
+
+
+def _scanner_text(data: dict[str, Any]) -> str:
+    ray = data["ray_rms_mm"]
+    lines = [f"calibration  {data['calibration']}",
+             f"pixels       {data['pixels_calibrated']} calibrated",
+             f"ray fit      RMS {ray:.4f} mm" + ("  (0 with two orientations: a line through two "
+                                                   "points)" if len(data["orientations_deg"]) == 2
+                                                   else ""),
+             f"sheets       {data['sheets']} used, model {data['model']}, RMS "
+             f"{data['sheet_rms_mm']:.4f} mm",
+             f"             {data['model_reason']}",
+             f"fit          {data['fit_s']:.2f} s"]
+    for warning in data["warnings"]:
+        lines.append(f"warning      {warning}")
+    truth = data.get("ground_truth")
+    if truth:
+        lines.append(f"ground truth ray error {truth['ray_error_mm']:.4f} mm, triangulation error "
+                     f"{truth['triangulation_error_mm']:.4f} mm")
+        base = truth.get("baseline")
+        if base:
+            lines.append(f"baseline     (pinhole + planar sheets) ray error "
+                         f"{base['ray_error_mm']:.4f} mm, triangulation error "
+                         f"{base['triangulation_error_mm']:.4f} mm "
+                         f"({base.get('triangulation_error_ratio', float('nan')):.1f}×)")
     return "\n".join(lines)
 
 

@@ -57,6 +57,9 @@ def register(subparsers) -> None:
     calib.add_argument("--sheets", type=int, default=12, help="sheets per orientation")
     calib.add_argument("--sheet-count", type=int, default=256,
                        help="sheets of a full sweep (the sheets are spread over it)")
+    calib.add_argument("--sheet-range", default=None, metavar="FIRST,LAST",
+                       help="spread the sheets over FIRST … LAST only (those crossing the "
+                            "target; default the whole sweep)")
     _common(calib)
     calib.set_defaults(func=simulate_calibration)
     bench = sub.add_parser("bench", help="renderer speed: sweep time and live frame rate")
@@ -202,6 +205,13 @@ def simulate_calibration(args: argparse.Namespace) -> int:
     setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed,
                        target=CalibrationTarget(kind=args.target))
     params = {"sheets": args.sheets, "sheet_count": args.sheet_count, "angles_rad": angles}
+    if args.sheet_range:
+        try:
+            first, last = (int(v) for v in args.sheet_range.split(","))
+        except ValueError:
+            raise CommandError(f"--sheet-range {args.sheet_range!r}: expected FIRST,LAST") \
+                from None
+        params.update(first_sheet=first, last_sheet=last)
     result = run_simulation(args.out, "calibration_captures", params, setup,
                             _camera_settings(setup, width, height, target=args.target),
                             width, height, args.sheet_count, angles)

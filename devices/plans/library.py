@@ -190,21 +190,30 @@ def count(*, n: int, exposure_s: float | None = None, interval_s: float = 0.0) -
 
 @register_plan("calibration_captures")
 def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[float] | float = (0.0,),
-                         target_light: str = "room", exposure_s: float | None = None) -> Plan:
+                         target_light: str = "room", exposure_s: float | None = None,
+                         first_sheet: int = 0, last_sheet: int | None = None) -> Plan:
     """Captures for the scanner calibration (seed §3.4.2), per turntable angle: the target
     under ``target_light`` with the laser off, then ``sheets`` sheets spread evenly over
-    0 … ``sheet_count`` − 1 with the light off and the laser on."""
+    ``first_sheet`` … ``last_sheet`` (default 0 … ``sheet_count`` − 1: choose the range that
+    crosses the target) with the light off and the laser on."""
     sheets = _positive_int("sheets", sheets)
     sheet_count = _positive_int("sheet_count", sheet_count)
-    if sheets > sheet_count:
-        raise PlanError(f"parameter 'sheets' ({sheets}) exceeds 'sheet_count' ({sheet_count})")
+    last = sheet_count - 1 if last_sheet is None else last_sheet
+    if not (isinstance(first_sheet, int) and isinstance(last, int)
+            and 0 <= first_sheet <= last <= sheet_count - 1):
+        raise PlanError(f"parameters 'first_sheet' ({first_sheet!r}) and 'last_sheet' "
+                        f"({last_sheet!r}) must satisfy 0 ≤ first ≤ last ≤ {sheet_count - 1}")
+    if sheets > last - first_sheet + 1:
+        raise PlanError(f"parameter 'sheets' ({sheets}) exceeds the sheets in "
+                        f"{first_sheet} … {last} ({last - first_sheet + 1})")
     if not isinstance(target_light, str) or not target_light:
         raise PlanError(f"parameter 'target_light' must be a light source name, "
                         f"got {target_light!r}")
     angles = _angles(angles_rad)
     exposure = _optional_exposure(exposure_s)
-    indices = ([0] if sheets == 1 else
-               [round(k * (sheet_count - 1) / (sheets - 1)) for k in range(sheets)])
+    indices = ([first_sheet] if sheets == 1 else
+               [first_sheet + round(k * (last - first_sheet) / (sheets - 1))
+                for k in range(sheets)])
     if exposure is not None:
         yield SetExposure(exposure)
     for angle_index, angle in enumerate(angles):

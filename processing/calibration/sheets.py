@@ -158,12 +158,19 @@ def fit_sheet_planes(points: np.ndarray, t: np.ndarray) -> SheetModel:
 
 def select_sheet_model(points: np.ndarray, t: np.ndarray, *,
                        candidates: Sequence[tuple[str, int]] = CANDIDATE_MODELS,
-                       min_gain: float = 0.1) -> tuple[SheetModel, dict[str, Any]]:
+                       min_gain: float = 0.1, max_x_degree: int | None = None
+                       ) -> tuple[SheetModel, dict[str, Any]]:
     """Choose the sheet model by leave-one-sheet-out prediction error.
 
     Each candidate is fitted without one sheet and predicts that sheet's points, for every
     sheet in turn (held-out RMS). The thesis model (the first candidate) is kept unless
     another lowers the held-out RMS by more than ``min_gain`` (a fraction).
+
+    ``max_x_degree`` excludes models of higher degree in x: sheet points that lie on only
+    k target planes determine a sheet's depth profile to degree k − 1 (with the target at
+    0° and 180° the points of a sheet lie on two curves, and a model with x² or x³ can pass
+    through both while bending anywhere between them — held-out sheets, on the same two
+    planes, cannot reveal it). Excluded models are listed with the reason.
 
     Returns
     -------
@@ -178,6 +185,12 @@ def select_sheet_model(points: np.ndarray, t: np.ndarray, *,
     rows = []
     for terms, degree in candidates:
         name = f"{terms}-t{degree}"
+        x_degree = max(ix for ix, _ in SPATIAL_TERMS[terms]) if terms in SPATIAL_TERMS else 0
+        if max_x_degree is not None and x_degree > max_x_degree and rows:
+            rows.append({"model": name, "fit_rms_mm": None, "heldout_rms_mm": None,
+                         "error": f"degree {x_degree} in x is not determined by points on "
+                                  f"{max_x_degree + 1} target plane(s)", "_model": None})
+            continue
         try:
             full = fit_sheet_model(points, t, terms=terms, t_degree=degree)
             errors = []
@@ -295,3 +308,116 @@ def map_curve_to_world(curve_px: np.ndarray, target_map: np.ndarray) -> np.ndarr
     """World points ``(N, 3)`` of curve pixels through T_α (bilinear; NaN outside the map)."""
     curve_px = np.asarray(curve_px, dtype=np.float64).reshape(-1, 2)
     return sample_bilinear(target_map, curve_px[:, 0], curve_px[:, 1])
+
+
+SHEET_EDGES = ("falling", "rising")
+
+
+def detect_sheet_edge(image: np.ndarray, region: np.ndarray, *, edge: str = "falling",
+                      background: np.ndarray | None = None, min_snr: float = 8.0,
+                      min_rows: int = 10, max_deviation_px: float = 1.5) -> np.ndarray:
+    """Sub-pixel points ``(N, 2)`` (u, v) where a fluorescing sheet ends on an opaque target.
+
+    In a fluorescent-immersion scanner (seed §3.4.1) the camera sees the sheet glow in the
+    liquid up to where it meets the target and dark beyond; the sheet/target curve is that
+    step edge. Per image row inside ``region``, the steepest step of the chosen sign is
+    located and refined to where the profile crosses halfway between the glowing and the
+    dark level (linear interpolation: sub-pixel, unbiased for a symmetric sheet profile).
+
+    Parameters
+    ----------
+    image
+        Grey frame with the laser on.
+    region
+        ``(V, U)`` bool: pixels where the target is calibrated (its map T_α is defined).
+    edge
+        ``falling``: the glow ends towards +u (sheet travelling towards image right; the
+        virtual rig's projector is on the image-left side); ``rising``: towards −u.
+    background
+        Optional laser-off frame of the same view under the same light, subtracted first.
+    min_snr
+        A step must exceed ``min_snr`` × the row noise (MAD of the pixel differences).
+    min_rows
+        Fewer detected rows than this: the sheet is reported as not visible.
+    max_deviation_px
+        Points farther than this from a smooth curve u(v) through the others are dropped.
+
+    Raises
+    ------
+    CalibrationError
+        Bad arguments, or the sheet edge is not visible on the target.
+    """
+    values = np.asarray(image, dtype=np.float32)
+    region = np.asarray(region, dtype=bool)
+    if values.ndim != 2:
+        raise CalibrationError(f"image must be 2-D, not shape {values.shape}")
+    if region.shape != values.shape:
+        raise CalibrationError(f"region shape {region.shape} differs from the image's "
+                               f"{values.shape}")
+    if edge not in SHEET_EDGES:
+        raise CalibrationError(f"edge must be one of {', '.join(SHEET_EDGES)}, not {edge!r}")
+    if background is not None:
+        background = np.asarray(background, dtype=np.float32)
+        if background.shape != values.shape:
+            raise CalibrationError(f"background shape {background.shape} differs from the "
+                                   f"image's {values.shape}")
+        values = values - background
+    if edge == "rising":
+        values = values[:, ::-1]
+        region = region[:, ::-1]
+    width = values.shape[1]
+    smooth = cv2.GaussianBlur(values, (0, 0), sigmaX=1.0, sigmaY=0.6)
+    step = np.full_like(smooth, 0.0)
+    step[:, 2:-2] = smooth[:, :-4] - smooth[:, 4:]          # drop across 4 px, > 0 falling
+    inside = region.copy()
+    inside[:, :4] = inside[:, -4:] = False
+    rows = np.flatnonzero(inside.any(axis=1))
+    if len(rows) < min_rows:
+        raise CalibrationError(f"sheet not visible: the calibrated target region spans "
+                               f"{len(rows)} image rows (need ≥ {min_rows})")
+    noise = 1.4826 * np.median(np.abs(np.diff(values[rows], axis=1)), axis=1) + 1.0
+    masked = np.where(inside[rows], step[rows], -np.inf)
+    u0 = np.argmax(masked, axis=1)
+    drop = masked[np.arange(len(rows)), u0]
+    strong = np.isfinite(drop) & (drop > min_snr * noise) & (u0 >= 6) & (u0 < width - 6)
+    if strong.sum() >= min_rows:
+        strong &= drop > 0.3 * np.median(drop[strong])
+    if strong.sum() < min_rows:
+        raise CalibrationError(f"sheet not visible on the target: {int(strong.sum())} image "
+                               f"rows show its edge (need ≥ {min_rows}); is the laser on and "
+                               "the sheet crossing the target?")
+    v = rows[strong]
+    u0 = u0[strong]
+    offsets = np.arange(-6, 7)
+    profile = smooth[v[:, None], u0[:, None] + offsets[None, :]]       # (n, 13)
+    bright = profile[:, :4].max(axis=1)
+    dark = profile[:, -4:].min(axis=1)
+    half = 0.5 * (bright + dark)
+    centre = profile[:, 3:10]                                           # u0 − 3 … u0 + 3
+    above = centre >= half[:, None]
+    # last sample above half before the first one below it, from the left of the step
+    crossing = np.full(len(v), np.nan)
+    for k in range(centre.shape[1] - 1):
+        hit = np.isnan(crossing) & above[:, k] & ~above[:, k + 1]
+        a, b = centre[hit, k], centre[hit, k + 1]
+        crossing[hit] = (k - 3) + (a - half[hit]) / np.where(a != b, a - b, 1.0)
+    ok = np.isfinite(crossing)
+    u = u0[ok] + crossing[ok]
+    v = v[ok].astype(np.float64)
+    keep = np.ones(len(v), bool)
+    for _ in range(5):   # smooth u(v) through the points, outliers out
+        if keep.sum() < min_rows:
+            break
+        degree = min(3, max(1, int(keep.sum()) // 20))
+        coefficients = np.polyfit(v[keep], u[keep], degree)
+        new_keep = np.abs(u - np.polyval(coefficients, v)) <= max_deviation_px
+        if (new_keep == keep).all():
+            break
+        keep = new_keep
+    if keep.sum() < min_rows:
+        raise CalibrationError("sheet not visible on the target: no smooth curve through "
+                               "its edge points")
+    u = u[keep]
+    if edge == "rising":
+        u = (width - 1) - u
+    return np.column_stack([u, v[keep]]).astype(np.float64)

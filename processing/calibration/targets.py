@@ -30,11 +30,14 @@ class TargetMount:
     """Where a scanner target sits on the turntable at α = 0 (world frame, mm).
 
     The grid centre is at ``(0, centre_height_mm, offset_z_mm)``; the target plane is
-    perpendicular to z (facing the camera).
+    perpendicular to z (facing the camera). A plate printed (or drilled) through both faces
+    has its back face ``thickness_mm`` behind the front one: at |α| > 90° the camera sees the
+    back face, whose grid is at ``offset_z_mm + thickness_mm`` before the rotation.
     """
 
     centre_height_mm: float = 50.0
     offset_z_mm: float = -20.0
+    thickness_mm: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -186,6 +189,49 @@ def grid_world_points(target: TargetDefinition, angle_rad: float, *,
     # run towards image right, i.e. towards world −x (or +x for a mirrored camera).
     toward_right = -1.0 if image_right_is_world_minus_x else 1.0
     x_local = x_local * toward_right * math.copysign(1.0, math.cos(angle_rad))
+    face_z = target.mount.offset_z_mm
+    if math.cos(angle_rad) < 0:                  # the back face turned towards the camera
+        face_z += target.mount.thickness_mm
     points = np.stack([x_local, y_local + target.mount.centre_height_mm,
-                       np.full_like(x_local, target.mount.offset_z_mm)], axis=-1)
+                       np.full_like(x_local, face_z)], axis=-1)
     return points @ rotation_about_y(angle_rad).T
+
+
+def target_plane(target: TargetDefinition, angle_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plane of the grid the camera sees at α: a point on it and its unit normal (mm)."""
+    points = grid_world_points(target, angle_rad)
+    normal = rotation_about_y(angle_rad) @ np.array([0.0, 0.0, 1.0])
+    return points.reshape(-1, 3).mean(axis=0), normal
+
+
+def definition_from_rig_target(data: dict[str, Any]) -> TargetDefinition:
+    """The definition of the virtual rig's target (``processing.rig.target.CalibrationTarget``
+    as JSON, e.g. a simulated session's ``ground_truth.target``).
+
+    The rig's plate: features on a ``pitch_mm`` grid ``margin_mm`` inside the plate, which
+    stands on the turntable (y = 0) with its front face ``offset_mm`` in front of the axis.
+    Dots: ``columns × rows`` dots. Chessboard: ``(columns − 1) × (rows − 1)`` squares, so
+    ``(columns − 2) × (rows − 2)`` inner corners. Either grid is centred on the axis at
+    height ``margin_mm + (rows − 1) · pitch_mm / 2``.
+    """
+    try:
+        kind = str(data["kind"])
+        pitch, columns, rows = float(data["pitch_mm"]), int(data["columns"]), int(data["rows"])
+        margin, offset = float(data["margin_mm"]), float(data["offset_mm"])
+        thickness = float(data["thickness_mm"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CalibrationError(f"rig target description incomplete or invalid: {exc}") from None
+    mount = TargetMount(centre_height_mm=margin + (rows - 1) * pitch / 2,
+                        offset_z_mm=-offset, thickness_mm=thickness)
+    if kind == "dots":
+        return TargetDefinition(name=f"rig-dots-{columns}x{rows}-{pitch:g}mm", kind="dots",
+                                rows=rows, cols=columns, pitch_mm=pitch,
+                                dot_diameter_mm=float(data.get("dot_diameter_mm") or 0) or None,
+                                dark_dots=True, mount=mount,
+                                description="the virtual rig's dot target")
+    if kind == "chessboard":
+        return TargetDefinition(name=f"rig-chessboard-{columns - 1}x{rows - 1}-{pitch:g}mm",
+                                kind="chessboard", rows=rows - 2, cols=columns - 2,
+                                pitch_mm=pitch, mount=mount,
+                                description="the virtual rig's chessboard target")
+    raise CalibrationError(f"rig target kind must be dots or chessboard, not {kind!r}")

@@ -50,8 +50,10 @@ class CalibrationTarget:
         z = −offset, seen at α = 0) or "back" (z = −offset + thickness, seen at α = 180°).
         """
         width, _ = self.size_mm
-        cols = self.columns if self.kind == "dots" else self.columns - 1
-        rows = self.rows if self.kind == "dots" else self.rows - 1
+        # a chessboard has (columns − 1) × (rows − 1) squares (see `albedo_at`), so
+        # (columns − 2) × (rows − 2) inner corners
+        cols = self.columns if self.kind == "dots" else self.columns - 2
+        rows = self.rows if self.kind == "dots" else self.rows - 2
         shift = 0.0 if self.kind == "dots" else self.pitch_mm
         x = width / 2 - self.margin_mm - shift - np.arange(cols) * self.pitch_mm
         y = self.margin_mm + shift + np.arange(rows) * self.pitch_mm

@@ -1,0 +1,89 @@
+"""Calibrate from a recorded session and write the calibration file: what ``ltstudio calibrate
+scanner`` and the wizard's fit step both run.
+
+Nothing is written unless the whole fit succeeds; the file is written atomically
+(`calibration_file.save_calibration`), so a failed or interrupted fit never leaves a file
+that looks like a calibration.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from processing.calibration.calibration_file import save_calibration
+from processing.calibration.errors import CalibrationError
+from processing.calibration.evaluation import ground_truth_report
+from processing.calibration.scanner import ScannerFit, calibrate_scanner
+from processing.calibration.session_captures import SessionCaptures, read_session_captures
+from processing.calibration.targets import TargetDefinition, load_target
+from processing.io.session import SessionError, open_session
+
+
+def load_session_captures(session: str | Path) -> SessionCaptures:
+    """`SessionCaptures` of a session folder; one-line `CalibrationError` when unreadable."""
+    try:
+        reader = open_session(session)
+    except (SessionError, OSError, ValueError) as exc:
+        raise CalibrationError(f"{session}: not a readable session: {exc}") from None
+    return read_session_captures(reader)
+
+
+def fit_captures(captures: SessionCaptures, *, target: str | Path | TargetDefinition | None = None,
+                 sheet_edge: str = "falling", baseline: bool = True,
+                 source: str = "") -> ScannerFit:
+    """`scanner.calibrate_scanner` on a session's captures, with the session's target."""
+    if isinstance(target, TargetDefinition):
+        definition = target
+    elif target is not None:
+        definition = load_target(target)
+    elif captures.target is not None:
+        definition = captures.target
+    else:
+        raise CalibrationError(f"{source or 'the session'} does not say which target it "
+                               "recorded: pass --target NAME|FILE")
+    return calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
+                             sheet_edge=sheet_edge, baseline=baseline,
+                             metadata={"source_session": str(source)} if source else None)
+
+
+def fit_report(fit: ScannerFit, captures: SessionCaptures) -> dict[str, Any]:
+    """The fit's summary plus, for a simulated session, its ground-truth errors."""
+    data = fit.summary()
+    if fit.baseline_camera is not None:
+        data["baseline"] = {"model": "pinhole camera + planar sheets",
+                            "pinhole_rms_px": fit.baseline_camera.rms_px,
+                            "plane_rms_mm": fit.baseline.sheets.residual_rms_mm}
+    if captures.ground_truth:
+        start = time.perf_counter()
+        data["ground_truth"] = ground_truth_report(fit.calibration, captures.ground_truth,
+                                                   baseline=fit.baseline)
+        data["ground_truth"]["evaluation_s"] = round(time.perf_counter() - start, 3)
+    return data
+
+
+def fit_session(session: str | Path, out: str | Path, *,
+                target: str | Path | TargetDefinition | None = None, sheet_edge: str = "falling",
+                baseline: bool = True) -> dict[str, Any]:
+    """Calibrate from ``session``, write ``out`` (``.npz``), return the report.
+
+    Report keys: ``ray_rms_mm``, ``sheet_rms_mm``, ``pixels_calibrated``, ``sheets``,
+    ``model`` (and ``model_reason``, residuals per sheet, warnings, ``fit_s``), ``baseline``
+    (pinhole RMS px, plane RMS mm), ``calibration`` (the path written) and for a simulated
+    session ``ground_truth`` (`evaluation.ground_truth_report`).
+    """
+    out = Path(out)
+    if out.suffix != ".npz":
+        raise CalibrationError(f"--out {out}: the calibration file must end in .npz")
+    if out.is_dir():
+        raise CalibrationError(f"--out {out}: is a folder")
+    start = time.perf_counter()
+    captures = load_session_captures(session)
+    read_s = time.perf_counter() - start
+    fit = fit_captures(captures, target=target, sheet_edge=sheet_edge, baseline=baseline,
+                       source=str(session))
+    data = fit_report(fit, captures)
+    data["read_s"] = round(read_s, 3)
+    save_calibration(out, fit.calibration)
+    data["calibration"] = str(out)
+    return data

@@ -1,0 +1,115 @@
+"""Calibration captures from a recorded session (plan ``calibration_captures``).
+
+Frames are grouped by their step-log metadata: ``role`` (``target``, ``sheet``, optionally
+``background``: laser off under the sheet frames' light), ``angle_index``, ``angle_rad`` and
+``sheet``. The target definition is the session plan's ``target`` (written by the
+calibration wizard), else the simulated rig's target from the ground truth, else the caller
+must name one.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from processing.calibration.errors import CalibrationError
+from processing.calibration.scanner import OrientationCaptures
+from processing.calibration.targets import TargetDefinition, definition_from_rig_target
+
+
+@dataclass
+class SessionCaptures:
+    captures: list[OrientationCaptures]
+    target: TargetDefinition | None
+    full_scale: float | None
+    resolution: tuple[int, int]           # (width, height) of the frames
+    ground_truth: dict[str, Any] | None
+    frames: dict[str, list[int]]          # orientation name → frame indices used
+
+
+def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
+    """The target a session says it recorded (plan ``target`` or ground-truth rig target)."""
+    plan = attributes.get("plan") or {}
+    if isinstance(plan.get("target"), dict):
+        return TargetDefinition.from_mapping(plan["target"], "session plan target")
+    truth = attributes.get("ground_truth") or {}
+    setup_target = (truth.get("setup") or {}).get("target")
+    if isinstance(setup_target, dict):
+        return definition_from_rig_target(setup_target)
+    return None
+
+
+def read_session_captures(reader) -> SessionCaptures:
+    """Group a session's frames into `OrientationCaptures` (``reader``: a SessionReader).
+
+    Raises
+    ------
+    CalibrationError
+        No frames, no target frame, frames whose resolution differs from the camera's in the
+        stored profile.
+    """
+    records = reader.frame_records
+    if not records:
+        raise CalibrationError(f"{reader.path}: the session has no frames")
+    shape = reader.frame_shape
+    height, width = int(shape[0]), int(shape[1])
+    camera = (reader.attributes.get("profile") or {}).get("camera") or {}
+    if "width" in camera and "height" in camera:
+        expected = (int(camera["width"]), int(camera["height"]))
+        if expected != (width, height):
+            raise CalibrationError(f"{reader.path}: frames are {width}×{height} but the "
+                                   f"session's camera is {expected[0]}×{expected[1]}: "
+                                   "mismatched resolution")
+    groups: dict[int, dict[str, Any]] = {}
+    bit_depth = None
+    for record in records:
+        meta = record.get("metadata") or {}
+        role = meta.get("role")
+        if role not in ("target", "sheet", "background"):
+            continue
+        index = int(meta.get("angle_index", 0))
+        group = groups.setdefault(index, {"angle": meta.get("angle_rad"), "target": None,
+                                          "sheets": {}, "background": None, "frames": []})
+        if group["angle"] is None:
+            group["angle"] = meta.get("angle_rad")
+        extra = meta.get("camera_extra") or {}
+        bit_depth = extra.get("bit_depth", bit_depth)
+        frame = int(record["frame"])
+        group["frames"].append(frame)
+        if role == "target":
+            group["target"] = frame
+        elif role == "background":
+            group["background"] = frame
+        else:
+            sheet = meta.get("sheet", extra.get("sheet"))
+            if sheet is None:
+                raise CalibrationError(f"{reader.path}: frame {frame} is a sheet capture "
+                                       "without a sheet index")
+            group["sheets"][float(sheet)] = frame
+    if not groups:
+        raise CalibrationError(f"{reader.path}: no calibration captures (frames with role "
+                               "target/sheet): record it with the calibration_captures plan")
+    captures, used = [], {}
+    for index in sorted(groups):
+        group = groups[index]
+        angle = group["angle"]
+        if angle is None:
+            raise CalibrationError(f"{reader.path}: orientation {index} has no turntable angle")
+        name = f"orientation {math.degrees(float(angle)):g}°"
+        if group["target"] is None:
+            raise CalibrationError(f"{reader.path}: {name} has no target frame (laser off)")
+        captures.append(OrientationCaptures(
+            float(angle), np.asarray(reader.read_frame(group["target"])),
+            {t: np.asarray(reader.read_frame(f)) for t, f in group["sheets"].items()},
+            None if group["background"] is None
+            else np.asarray(reader.read_frame(group["background"])), name))
+        used[name] = group["frames"]
+    full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
+    try:
+        target = session_target(reader.attributes)
+    except CalibrationError:
+        raise
+    return SessionCaptures(captures, target, full_scale, (width, height),
+                           reader.attributes.get("ground_truth"), used)
