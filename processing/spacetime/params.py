@@ -46,7 +46,7 @@ class DetectionParams:
     """
 
     theta_t: float = -50.0
-    theta_u: float = -2.0
+    theta_u: float = -30.0
     theta_alpha_deg: float = 85.0
     laser_direction: tuple[float, float] = (1.0, 0.0)
     median: bool = True

@@ -7,6 +7,7 @@ storage gets every frame through the session writer whatever the display does.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,8 +57,13 @@ class PlanTask:
 
 def submit_plan(context: StudioContext, steps: list[Step], *, name: str = "Run plan",
                 writer: Any = None, skip_steps: int = 0, start: bool = True,
+                on_frame: Callable[[int, Frame], None] | None = None,
                 **runner_options: Any) -> PlanTask:
     """Run ``steps`` on the connected devices of ``context``; returns the task and its runner.
+
+    ``on_frame(index, frame)`` is called on the worker thread for every captured frame, after
+    the writer stored it and before the next step (a hook that must see every frame, unlike
+    the display mailbox `PlanTask.latest_frame`); an exception in it fails the run.
 
     A device failure marks that device's role as failed in the device panel (with the typed
     error) and reaches the notification panel; acquired frames stay in the session.
@@ -78,6 +84,8 @@ def submit_plan(context: StudioContext, steps: list[Step], *, name: str = "Run p
                 fraction = event.done / event.total if event.total else 1.0
                 control.progress(fraction, f"step {event.done} of {event.total}")
             elif isinstance(event, FrameCaptured):
+                if on_frame is not None:
+                    on_frame(event.index, event.frame)
                 latest.put(event.index, event.frame)
 
         try:

@@ -1,19 +1,26 @@
-"""Space-time viewer tab (seed §3.4.4–3.6): live frames while the laser sweeps.
+"""Space-time viewer tab (seed §3.4.4–3.6): the space-time stack forms while the laser sweeps.
 
-This first version is the base of the full viewer: a live camera view at GUI rate, start/stop
-of a sweep plan recorded into a session (through `submit_plan`, never on the GUI thread), and
-for the virtual rig the object and scan-mode pickers. Space-time slices, gradients and
-detection build on it.
+A sweep runs as a plan into a new session (`submit_plan`, never on the GUI thread); a hook on
+the plan's worker thread copies *every* frame into a preallocated `SpaceTimeStack` and pushes
+it into a streaming `SurfaceDetector`, so the depth map grows with a lag of a few frames. The
+linked views (frame + scanline, S_v(u, t), S_u(v, t), g_t, g_u, depth map) are redrawn by a
+QTimer at GUI rate from copies; a slow screen never drops a frame from the stack or the
+session. A finished session opens into the same views (loaded chunk-wise in a background task)
+and is scrubbed with the t slider. Detection parameters re-run the detection in the
+background, debounced, a stale run cancelled. With a calibration file chosen, the 3D view
+(created on demand) shows the triangulated surface points.
 """
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
-from PySide6.QtCore import QSettings
+import numpy as np
+from PySide6.QtCore import QSettings, Qt, QTimer
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox,
-                               QHBoxLayout, QLabel, QPushButton, QScrollArea, QSpinBox,
-                               QVBoxLayout, QWidget)
+                               QHBoxLayout, QLabel, QPushButton, QScrollArea, QSlider, QSpinBox,
+                               QTabWidget, QVBoxLayout, QWidget)
 
 from devices.plans.library import dry_run, make_plan
 from processing.io.session import SessionWriter
@@ -21,7 +28,14 @@ from processing.rig.shapes import BUILTIN_SHAPES
 from widgets.common.plan_task import LatestFrame, PlanTask, submit_plan
 from widgets.common.sessions import new_session_folder
 from widgets.common.workflow_tab import WorkflowTab
-from widgets.spacetime.live_view import LiveImageView
+from widgets.spacetime.live_view import DISPLAY_INTERVAL_MS, LiveImageView
+from widgets.spacetime.params_panel import DetectionParamsPanel
+from widgets.spacetime.session_loader import (LoadedSweep, ViewerError, check_calibration,
+                                              load_sweep, triangulate_depth)
+from widgets.spacetime.stack import SpaceTimeStack, detect_in_stack
+from widgets.spacetime.views import SpaceTimeViews
+
+log = logging.getLogger(__name__)
 
 MESH_FILE_ITEM = "mesh file…"
 
@@ -39,9 +53,40 @@ class SpaceTimeTab(WorkflowTab):
         body = QWidget()
         self.view = LiveImageView()
         self.view.setMinimumSize(160, 120)
+        self.views = SpaceTimeViews()
+        self.view3d = None
+        self.view3d_page = QWidget()
+        self.view3d_box = QVBoxLayout(self.view3d_page)
+        self.view3d_label = QLabel("choose a calibration file to see the triangulated points")
+        self.view3d_label.setWordWrap(True)
+        self.view3d_box.addWidget(self.view3d_label)
+        self.pages = QTabWidget()
+        self.pages.addTab(self.views, "Space-time")
+        self.pages.addTab(self.view, "Camera")
+        self.pages.addTab(self.view3d_page, "3D points")
+        self.pages.currentChanged.connect(self._page_changed)
+        self.t_slider = QSlider(Qt.Horizontal)
+        self.t_slider.setRange(0, 0)
+        self.t_slider.valueChanged.connect(self._t_moved)
+        self.t_label = QLabel("t: —")
+        self.status_label = QLabel("no stack yet: start a sweep or open a session")
+        self.status_label.setWordWrap(True)
+        viewer = QWidget()
+        viewer_layout = QVBoxLayout(viewer)
+        viewer_layout.setContentsMargins(0, 0, 0, 0)
+        viewer_layout.addWidget(self.pages, 1)
+        slider_row = QHBoxLayout()
+        slider_row.addWidget(self.t_label)
+        slider_row.addWidget(self.t_slider, 1)
+        viewer_layout.addLayout(slider_row)
+        viewer_layout.addWidget(self.status_label)
         panel = QWidget()
         controls = QVBoxLayout(panel)
         controls.addWidget(self._sweep_box())
+        controls.addWidget(self._session_box())
+        self.params_panel = DetectionParamsPanel()
+        self.params_panel.params_changed.connect(self.redetect)
+        controls.addWidget(self.params_panel)
         controls.addWidget(self._object_box())
         controls.addStretch(1)
         scroll = QScrollArea()          # the controls never force the window taller
@@ -49,14 +94,45 @@ class SpaceTimeTab(WorkflowTab):
         scroll.setWidget(panel)
         scroll.setMinimumWidth(panel.sizeHint().width() + 20)
         layout = QHBoxLayout(body)
-        layout.addWidget(self.view, 3)
+        layout.addWidget(viewer, 3)
         layout.addWidget(scroll, 1)
         self._plan: PlanTask | None = None
         self._live = LatestFrame()
         self._live_camera = None
         self._live_count = [0]
         self._mesh_path: str | None = None
+        self._stack: SpaceTimeStack | None = None
+        self._sweep: LoadedSweep | None = None     # sheets of the stack's frames, session
+        self._depth: np.ndarray | None = None      # result of the last (re-)detection
+        self._follow = True                        # the t cursor follows the newest frame
+        self._detect_task = None
+        self._load_task = None
+        self._calibration_path: str | None = None
+        self._points3d: np.ndarray | None = None
+        self.refresh_timer = QTimer(self)
+        self.refresh_timer.setInterval(DISPLAY_INTERVAL_MS)
+        self.refresh_timer.timeout.connect(self.refresh)
+        self.views.cursor_moved.connect(lambda *_: self.refresh(force=True))
         return body
+
+    def _session_box(self) -> QGroupBox:
+        box = QGroupBox("Session and calibration")
+        self.open_button = QPushButton("Open session…")
+        self.open_button.clicked.connect(self._choose_session)
+        self.orientation_combo = QComboBox()
+        self.orientation_combo.setEnabled(False)
+        self.orientation_combo.activated.connect(lambda i: self.open_session(
+            self._sweep.session if self._sweep else None, orientation=i))
+        self.calibration_button = QPushButton("Calibration…")
+        self.calibration_button.clicked.connect(self._choose_calibration)
+        self.calibration_label = QLabel("no calibration chosen")
+        self.calibration_label.setWordWrap(True)
+        form = QFormLayout(box)
+        form.addRow(self.open_button)
+        form.addRow("Orientation:", self.orientation_combo)
+        form.addRow(self.calibration_button)
+        form.addRow(self.calibration_label)
+        return box
 
     # widgets ---------------------------------------------------------------------------------
     def _sweep_box(self) -> QGroupBox:
@@ -165,14 +241,37 @@ class SpaceTimeTab(WorkflowTab):
             setup = scene.setup()
             profile["camera"].update(setup.camera_settings())
             extra = {"scene": setup.to_json()}
+        captures = dry_run(steps).captures
         writer = SessionWriter.create(folder, profile=profile, plan={**spec, **extra},
-                                      capacity=dry_run(steps).captures)
+                                      capacity=captures)
+        params = self.params_panel.params()
+        holder: dict[str, SpaceTimeStack] = {}
+
+        def on_frame(index: int, frame) -> None:   # worker thread: every frame, in order
+            stack = holder.get("stack")
+            if stack is None:
+                image = np.asarray(frame.image)
+                if image.ndim != 2:
+                    raise ViewerError(f"frames of shape {image.shape} are not monochrome")
+                stack = SpaceTimeStack(captures, image.shape, image.dtype, params)
+                holder["stack"] = stack
+                self._stack = stack                 # one assignment: the timer sees it whole
+            stack.add(index, frame.image)
+
+        self._reset_stack()
+        self._sweep = LoadedSweep(session=Path(folder), sheets=np.arange(captures, dtype=float),
+                                  angle_rad=math.radians(self.angle_spin.value()),
+                                  orientations=[self.angle_spin.value()])
         plan = submit_plan(self.context, steps, name="Space-time sweep", writer=writer,
-                           start=False)
+                           start=False, on_frame=on_frame)
         plan.task.finished.connect(self._sweep_finished)
         self._plan = plan
+        self._follow = True
         self.view.set_source(plan.latest_frame)
+        self.refresh_timer.start()
         self.session_label.setText(f"recording into {folder}")
+        self.status_label.setText("sweep running: the depth map follows with a lag of a few "
+                                  "frames")
         self.start_button.setEnabled(False)
         self.stop_button.setEnabled(True)
         plan.task.start()
@@ -188,6 +287,280 @@ class SpaceTimeTab(WorkflowTab):
         self.stop_button.setEnabled(False)
         if plan is not None:
             self.session_label.setText(f"{self.session_label.text()} — {plan.task.state}")
+        stack = self._stack
+        if stack is None:
+            self.status_label.setText("the sweep recorded no frame")
+            return
+        self._finish_stack(stack)
+
+    def _finish_stack(self, stack: SpaceTimeStack) -> None:
+        """Flush the live detector off the GUI thread, then show the filtered result."""
+        def done(result) -> None:
+            if stack is not self._stack:
+                return
+            if result is None:
+                self.status_label.setText(f"{stack.count} frame(s): detection needs at least "
+                                          "3 frames")
+                return
+            self._set_result(result.depth, stack.count, stack.params)
+            if stack.params != self.params_panel.params():   # edited during the sweep
+                self.redetect(self.params_panel.params())
+
+        self.context.tasks.submit(stack.finish, name="Finish detection", on_return=done)
+
+    # stack, display ------------------------------------------------------------------------------
+    def _reset_stack(self) -> None:
+        if self._detect_task is not None:
+            self._detect_task.cancel()
+        old, self._stack = self._stack, None
+        if old is not None and self._plan is None:
+            old.close()
+        self._depth = None
+        self._points3d = None
+
+    def _t_moved(self, value: int) -> None:
+        stack = self._stack
+        self._follow = stack is None or value >= stack.count - 1
+        self.refresh(force=True)
+
+    def current_t(self) -> int | None:
+        stack = self._stack
+        if stack is None or stack.count == 0:
+            return None
+        return stack.count - 1 if self._follow else min(self.t_slider.value(), stack.count - 1)
+
+    def depth_shown(self) -> np.ndarray | None:
+        """The depth map the views overlay: the re-detected one, else the live detector's."""
+        if self._depth is not None:
+            return self._depth
+        stack = self._stack
+        return None if stack is None else stack.snapshot().depth
+
+    def refresh(self, force: bool = False) -> None:
+        """Redraw the views from the stack (timer, GUI rate)."""
+        stack = self._stack
+        if stack is None:
+            return
+        snapshot = stack.snapshot()
+        if not force and snapshot.frames == self.views.shown_frames and self._plan is None \
+                and self._depth is not None:
+            return
+        if snapshot.frames:
+            self.t_slider.blockSignals(True)
+            self.t_slider.setRange(0, snapshot.frames - 1)
+            if self._follow:
+                self.t_slider.setValue(snapshot.frames - 1)
+            self.t_slider.blockSignals(False)
+        t = self.current_t()
+        depth = self._depth if self._depth is not None else snapshot.depth
+        self.views.show(stack, depth, t)
+        if t is not None:
+            self.t_label.setText(f"t: {t} / {stack.capacity - 1}")
+        if self._plan is not None:
+            self.status_label.setText(
+                f"sweep running: {snapshot.frames} of {stack.capacity} frames, detection at "
+                f"frame {snapshot.frames_detected}, {snapshot.points} surface points so far")
+
+    def _set_result(self, depth: np.ndarray, frames: int, params) -> None:
+        self._depth = depth
+        self._points3d = None
+        points = int(np.isfinite(depth).sum())
+        stack = self._stack
+        if stack is not None and stack.count and not stack.data[:stack.count].any():
+            text = (f"the sweep is all dark ({frames} frames of zeros): laser off or the "
+                    "camera capped? No surface to show")
+        elif points == 0:
+            text = (f"no surface found in {frames} frames with θ_t = {params.theta_t:g}, "
+                    f"θ_u = {params.theta_u:g}, n_min = {params.n_min}: loosen θ_t / θ_u or "
+                    "lower n_min")
+        else:
+            text = (f"{points} surface points ({100 * points / depth.size:.1f} % of the pixels) "
+                    f"in {frames} frames")
+        self.status_label.setText(text)
+        self.refresh(force=True)
+        if self.view3d is not None:
+            self.update_3d()
+
+    # re-detection ------------------------------------------------------------------------------
+    def redetect(self, params=None) -> None:
+        """Detect again on the stack with ``params`` in the background; a stale run is cancelled."""
+        params = params or self.params_panel.params()
+        stack = self._stack
+        if stack is None or self._plan is not None or \
+                (self._load_task is not None and self._load_task.running):
+            return                         # applied when the sweep / the load finishes
+        frames = stack.count
+        if frames < 3:
+            self.status_label.setText(f"{frames} frame(s): detection needs at least 3 frames")
+            return
+        if self._detect_task is not None:
+            self._detect_task.cancel()
+        data = stack.data[:frames]
+
+        def run(control):
+            return detect_in_stack(data, params, check=control.raise_if_cancelled,
+                                   progress=lambda f: control.progress(f, "detecting"))
+
+        def done(result, task_ref=[None]) -> None:
+            if task is not self._detect_task or stack is not self._stack:
+                return                     # a newer run or another stack took over
+            self._detect_task = None
+            self._set_result(result.depth, frames, params)
+
+        task = self.context.tasks.submit(run, name="Re-detect surface", on_return=done,
+                                         report_errors=False, start=False)
+        task.errored.connect(lambda exc, _tb: self._detect_failed(task, exc))
+        self._detect_task = task
+        self.status_label.setText("detecting with the new parameters…")
+        task.start()
+
+    def _detect_failed(self, task, exc: BaseException) -> None:
+        if task is self._detect_task:
+            self._detect_task = None
+            self.status_label.setText(f"detection failed: {exc}")
+
+    # sessions ------------------------------------------------------------------------------------
+    def _choose_session(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Open session", "")
+        if folder:
+            self.open_session(folder)
+
+    def open_session(self, folder, orientation: int = 0, *, start: bool = True):
+        """Load one orientation's sweep of a session into the stack (background, chunk-wise);
+        returns the loading task (not started with ``start=False``: connect first)."""
+        if folder is None:
+            return None
+        if self._plan is not None:
+            self.status_label.setText("a sweep is running: open the session when it ends")
+            return None
+        if self._load_task is not None:
+            self._load_task.cancel()
+        self._reset_stack()
+        params = self.params_panel.params()
+        self.status_label.setText(f"loading {folder}…")
+
+        def run(control):
+            return load_sweep(folder, orientation, params, check=control.raise_if_cancelled,
+                              progress=lambda f, text: control.progress(f, text),
+                              on_stack=lambda stack: setattr(self, "_stack", stack))
+
+        def done(loaded: LoadedSweep) -> None:
+            if task is not self._load_task:
+                return
+            self._load_task = None
+            self._sweep = loaded
+            self.orientation_combo.blockSignals(True)
+            self.orientation_combo.clear()
+            self.orientation_combo.addItems([f"{a:.1f}°" for a in loaded.orientations])
+            self.orientation_combo.setCurrentIndex(orientation)
+            self.orientation_combo.setEnabled(len(loaded.orientations) > 1)
+            self.orientation_combo.blockSignals(False)
+            self._stack = loaded.stack
+            self._follow = False
+            self.t_slider.setValue(0)
+            self.session_label.setText(f"session {loaded.session}")
+            self._set_result(loaded.stack.result.depth, loaded.stack.count, params)
+            if params != self.params_panel.params():
+                self.redetect()
+            self._check_calibration()
+
+        def failed(exc, _tb) -> None:
+            if task is self._load_task:
+                self._load_task = None
+                self._stack = None
+                self.status_label.setText(str(exc))
+
+        task = self.context.tasks.submit(run, name=f"Open {Path(folder).name}", on_return=done,
+                                         report_errors=False, start=False)
+        task.errored.connect(failed)
+        self._load_task = task
+        self.refresh_timer.start()
+        if start:
+            task.start()
+        return task
+
+    # calibration and 3D --------------------------------------------------------------------------
+    def _choose_calibration(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Scanner calibration", "",
+                                              "Calibration (*.npz)")
+        if path:
+            self.set_calibration(path)
+
+    def set_calibration(self, path: str | None) -> None:
+        self._calibration_path = path or None
+        self._points3d = None
+        self._check_calibration()
+        if self.view3d is not None:
+            self.update_3d()
+
+    def _check_calibration(self) -> str | None:
+        """Check the chosen calibration against the stack; the message shown (None: usable)."""
+        path = self._calibration_path
+        if path is None:
+            message = "no calibration chosen: the 3D view needs one"
+        else:
+            stack = self._stack
+            try:
+                message = check_calibration(path, None if stack is None else stack.shape)
+            except ViewerError as exc:
+                message = str(exc)
+        ok = message is None
+        self.calibration_label.setText(f"calibration {Path(path).name}" if ok else message)
+        self.view3d_label.setText("" if ok else message)
+        return message
+
+    def _page_changed(self, index: int) -> None:
+        if self.pages.widget(index) is self.view3d_page:
+            self.show_3d()
+
+    def show_3d(self) -> None:
+        """Create the 3D view on first use (VTK is slow to start) and fill it."""
+        if self.view3d is None:
+            from pyvistaqt import QtInteractor
+
+            self.view3d = QtInteractor(auto_update=False)
+            self.view3d.setMinimumSize(200, 150)
+            self.view3d_box.addWidget(self.view3d, 1)
+        self.update_3d()
+
+    def update_3d(self) -> None:
+        """Triangulate the depth map through the calibration (background), then draw."""
+        if self.view3d is None:
+            return
+        if self._check_calibration() is not None or self._sweep is None \
+                or self._depth is None:
+            self._draw_points(None)
+            return
+        depth, sheets, path = self._depth, self._sweep.sheets, self._calibration_path
+        angle = self._sweep.angle_rad
+
+        def done(points) -> None:
+            if depth is self._depth:
+                self._points3d = points
+                self._draw_points(points)
+
+        self.context.tasks.submit(triangulate_depth, path, depth, sheets, angle,
+                                  name="Triangulate surface points", on_return=done,
+                                  on_error=lambda exc, _tb: self.view3d_label.setText(str(exc)),
+                                  report_errors=False)
+
+    def _draw_points(self, points: np.ndarray | None) -> None:
+        import pyvista as pv
+
+        view = self.view3d
+        view.clear()
+        view.set_background("#202020")
+        if points is not None and len(points):
+            cloud = pv.PolyData(points)
+            cloud["y (mm)"] = points[:, 1]
+            view.add_mesh(cloud, scalars="y (mm)", render_points_as_spheres=False,
+                          point_size=2, show_scalar_bar=False)
+            view.reset_camera()
+            self.view3d_label.setText(f"{len(points)} triangulated points (object frame, mm)")
+        elif points is not None:
+            self.view3d_label.setText("no surface point triangulates inside the calibrated "
+                                      "volume")
+        view.render()
 
     # object ------------------------------------------------------------------------------------
     def _object_chosen(self, index: int) -> None:
@@ -226,9 +599,14 @@ class SpaceTimeTab(WorkflowTab):
     # lifetime and settings ---------------------------------------------------------------------
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
         self._stop_live()
+        self.refresh_timer.stop()
+        if self.view3d is not None:
+            self.view3d.close()
         super().closeEvent(event)
 
     def save_settings(self, settings: QSettings) -> None:
+        self.params_panel.save_settings(settings)
+        settings.setValue("calibration", self._calibration_path or "")
         settings.setValue("sheets", self.sheets_spin.value())
         settings.setValue("object", self.object_combo.currentText())
         settings.setValue("size_mm", self.size_spin.value())
@@ -241,3 +619,7 @@ class SpaceTimeTab(WorkflowTab):
             self.object_combo.setCurrentText(obj)
         self.size_spin.setValue(float(settings.value("size_mm", 40.0)))
         self.mode_combo.setCurrentText(settings.value("mode", "surface"))
+        self.params_panel.restore_settings(settings)
+        path = settings.value("calibration", "")
+        if path and Path(path).is_file():
+            self.set_calibration(path)
