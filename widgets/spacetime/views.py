@@ -47,8 +47,10 @@ class SpaceTimeViews(QWidget):
         self.depth_item = self._image(self.depth_plot, colormap="viridis")
         self.gt_item = self._image(self.gt_plot, colormap="CET-D1")
         self.gu_item = self._image(self.gu_plot, colormap="CET-D1")
-        for plot in (self.slice_plot, self.gt_plot, self.gu_plot):
-            plot.setXLink(self.frame_plot)      # u is shared
+        # the slice and its gradients share (u, t); the frame keeps its own aspect-locked view
+        for plot in (self.gt_plot, self.gu_plot):
+            plot.setXLink(self.slice_plot)
+            plot.setYLink(self.slice_plot)
         pen = pg.mkPen(255, 200, 0, width=1)
         self.v_line = pg.InfiniteLine(angle=0, movable=True, pen=pen)
         self.u_line = pg.InfiniteLine(angle=90, movable=True, pen=pen)
@@ -69,6 +71,7 @@ class SpaceTimeViews(QWidget):
         self.gt_points = self._scatter(self.gt_plot)
         self.v, self.u = 0, 0
         self._shape: tuple[int, int] | None = None
+        self._capacity = 0
         self._white = 4095.0
         self._linking = False
         self.v_line.sigPositionChanged.connect(lambda line: self._moved(line.value(), None))
@@ -130,9 +133,13 @@ class SpaceTimeViews(QWidget):
         """Redraw from ``stack`` (frames so far), overlaying ``depth`` (V, U) at frame ``t``."""
         if stack is None:
             return
-        if self._shape != stack.shape:
-            self._shape = stack.shape
+        capacity = stack.data.shape[0]
+        if (self._shape, self._capacity) != (stack.shape, capacity):
+            self._shape, self._capacity = stack.shape, capacity
             self.set_cursor(stack.shape[0] // 2, stack.shape[1] // 2)
+            rows, cols = stack.shape           # slices grow row by row: show the whole sweep
+            self.slice_plot.setRange(xRange=(0, cols), yRange=(0, capacity), padding=0.02)
+            self.slice_u_plot.setRange(xRange=(0, rows), yRange=(0, capacity), padding=0.02)
         frames = stack.count
         if frames == 0:
             return
