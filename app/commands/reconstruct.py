@@ -73,6 +73,13 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
         cw, ch = calibration.resolution
         raise CommandError(f"{args.calibration}: the calibration is for a {cw}×{ch} camera but "
                            f"{args.session} has {width}×{height} frames")
+    scan_sheets = _session_sheet_count(reader)
+    calibration_sheets = calibration.metadata.get("sheet_count")
+    if scan_sheets is not None and isinstance(calibration_sheets, int) \
+            and scan_sheets != calibration_sheets:
+        raise CommandError(f"{args.calibration}: the calibration's sheet index t runs over a "
+                           f"{calibration_sheets}-sheet sweep but {args.session} was scanned with "
+                           f"{scan_sheets} sheets per sweep; scan with the calibration's sheet count")
     if len(reader.frame_shape) != 2:
         raise CommandError(f"{args.session}: frames of shape {reader.frame_shape} are not "
                            "monochrome (V, U) images")
@@ -125,3 +132,9 @@ def _text(data: dict) -> str:
         lines.append(f"depth maps: {data['depth_map']}")
     return "\n".join(lines)
 
+
+def _session_sheet_count(reader) -> int | None:
+    """Sheets of a full sweep of the session's projector (from its stored profile), if known."""
+    projector = reader.attributes.get("profile", {}).get("sheet_projector", {})
+    count = projector.get("sheet_count") if isinstance(projector, dict) else None
+    return count if isinstance(count, int) else None

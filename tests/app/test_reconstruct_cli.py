@@ -22,7 +22,7 @@ from processing.spacetime.synthetic import iter_frames, true_depth
 WIDTH, HEIGHT, FRAMES = 64, 48, 40
 
 
-def write_calibration(path, width=WIDTH, height=HEIGHT):
+def write_calibration(path, width=WIDTH, height=HEIGHT, metadata=None):
     v, u = np.mgrid[0:height, 0:width].astype(float)
     origin = np.stack([0.1 * u, 0.1 * v, np.zeros_like(u)], axis=-1)
     direction = np.zeros_like(origin)
@@ -32,13 +32,14 @@ def write_calibration(path, width=WIDTH, height=HEIGHT):
     sheets = SheetModel(np.array([[0, 0]]), np.array([[0.5, 0.0]]), "plane-t1")
     save_calibration(path, ScannerCalibration(rays, sheets,
                                               np.array([[-1.0, -1.0, -1.0], [50, 50, 50]]),
-                                              {"target": "synthetic"}))
+                                              {"target": "synthetic", **(metadata or {})}))
     return path
 
 
-def write_session(path, angles=(0.0,), *, dark=False):
+def write_session(path, angles=(0.0,), *, dark=False, profile=None):
     depth = true_depth((HEIGHT, WIDTH), FRAMES, kind="sphere")
-    writer = SessionWriter.create(path, profile={}, plan={"name": "sweep", "params": {}},
+    writer = SessionWriter.create(path, profile=profile or {},
+                                  plan={"name": "sweep", "params": {}},
                                   capacity=FRAMES * len(angles))
     step = 0
     for angle in angles:
@@ -145,3 +146,19 @@ def test_not_a_session(tmp_path, capsys):
                        "--calibration", str(tmp_path / "c.npz"), "--out",
                        str(tmp_path / "m.ply"))
     assert code == 2 and "no such session" in err
+
+
+def test_calibration_of_another_sheet_count(tmp_path, capsys):
+    """Sheet k of a 40-sheet scan is not sheet k of a 256-sheet calibration: refuse, don't guess."""
+    calib = write_calibration(tmp_path / "calib.npz", metadata={"sheet_count": 256})
+    write_session(tmp_path / "scan",
+                  profile={"sheet_projector": {"plugin": "sim-sheet-projector", "url": "sim://rig",
+                                               "sheet_count": FRAMES}})
+    code, _, err = run(capsys, "reconstruct", "surface", str(tmp_path / "scan"),
+                       "--calibration", str(calib), "--out", str(tmp_path / "m.ply"))
+    assert code == 2 and "256-sheet" in err and f"{FRAMES} sheets" in err
+    assert err.count("\n") == 1 and not (tmp_path / "m.ply").exists()
+    write_calibration(tmp_path / "same.npz", metadata={"sheet_count": FRAMES})
+    code, _, err = run(capsys, "reconstruct", "surface", str(tmp_path / "scan"),
+                       "--calibration", str(tmp_path / "same.npz"), "--out", str(tmp_path / "m.ply"))
+    assert code == 0, err
