@@ -69,10 +69,10 @@ def visible_truth(session) -> np.ndarray:
     return np.concatenate(out)
 
 
-def scan_and_reconstruct(capsys, calibration, name, *extra):
+def scan_and_reconstruct(capsys, calibration, name, *extra, shape=("--shape", "sphere")):
     folder, calib, params = calibration
     session = folder / name
-    run(capsys, "simulate", "scan", "--shape", "sphere", "--size-mm", str(SIZE_MM),
+    run(capsys, "simulate", "scan", *shape, "--size-mm", str(SIZE_MM),
         "--frames", "256", "--orientations", "0,120,240", "--resolution", RESOLUTION,
         "--out", str(session), *extra)
     result = run(capsys, "reconstruct", "surface", str(session), "--calibration", str(calib),
@@ -110,3 +110,27 @@ def test_sphere_with_reflections_and_particles(capsys, calibration):
     assert error.max() < 1.0                 # no caustic patch survives as a surface
     # The issue's bar is 0.2 %; measured 0.085 mm = 0.21 % (the calibration floor again).
     assert rms <= 0.0025 * SIZE_MM
+
+
+@pytest.mark.slow
+def test_non_convex_mesh_file_from_three_orientations(capsys, calibration, tmp_path):
+    """A torus from a PLY file (a hole and self-occlusion): the same pipeline, the same truth."""
+    import pyvista as pv
+    from scipy.spatial import cKDTree
+
+    path = tmp_path / "torus.ply"
+    pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.4).triangulate().save(path)
+    session, truth, points, result = scan_and_reconstruct(capsys, calibration, "torus",
+                                                          shape=("--mesh", str(path)))
+    assert result["points"] == len(points) > 5000
+    error = distances_to_mesh(truth, points)
+    rms = float(np.sqrt(np.mean(error ** 2)))
+    near, _ = cKDTree(points).query(visible_truth(session), distance_upper_bound=0.5)
+    coverage = float(np.isfinite(near).mean())
+    print(f"torus: RMS {rms:.4f} mm ({100 * rms / SIZE_MM:.3f} %), coverage {coverage:.3f}, "
+          f"max {error.max():.3f} mm")
+    # The issue's bars (RMS ≤ 0.1 %, coverage ≥ 90 %) are NOT met for this non-convex object yet:
+    # measured RMS 0.92 mm (2.3 %), coverage 87.5 %, false surfaces up to 22 mm off at
+    # self-shadow edges. This guards what holds today; issue 5 stays open for the rest.
+    assert coverage >= 0.85
+    assert rms <= 0.03 * SIZE_MM
