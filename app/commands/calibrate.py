@@ -1,4 +1,5 @@
-"""``ltstudio calibrate intrinsics IMAGES…``, ``calibrate scanner SESSION`` and ``calibrate bench``."""
+"""``ltstudio calibrate intrinsics IMAGES…``, ``calibrate scanner SESSION``, ``calibrate validate``
+and ``calibrate bench``."""
 from __future__ import annotations
 
 import argparse
@@ -14,6 +15,8 @@ from app.commands import CommandError, emit
 from processing.calibration.errors import CalibrationError
 
 BOARDS = ("chessboard", "charuco", "circles", "acircles")
+DEFAULT_SPHERE_MM = 40.0          # the virtual rig's built-in sphere (diameter)
+DEFAULT_SHEET_COUNT = 256         # sheets of a sweep when the calibration does not say
 
 
 def register(subparsers) -> None:
@@ -49,6 +52,20 @@ def register(subparsers) -> None:
                       help="skip the pinhole-camera / planar-sheet baseline")
     scan.add_argument("--json", action="store_true", help="print JSON")
     scan.set_defaults(func=calibrate_scanner_command)
+    val = sub.add_parser("validate", help="scan the built-in sphere, fit a sphere to the points: "
+                                          "radius error and RMS of a calibration")
+    val.add_argument("--calibration", type=Path, required=True, metavar="CALIB.npz")
+    val.add_argument("--session", type=Path, default=None, metavar="SCAN",
+                     help="a recorded sphere scan instead of scanning on the virtual rig")
+    val.add_argument("--size-mm", type=float, default=None,
+                     help="the sphere's diameter, mm (default 40 on the virtual rig; a "
+                          "simulated --session says its own)")
+    val.add_argument("--orientations", default="0", metavar="DEG,…",
+                     help="turntable angles of the virtual-rig scan")
+    val.add_argument("--keep-scan", type=Path, default=None, metavar="DIR",
+                     help="record the virtual-rig scan into DIR (default: a temporary folder)")
+    val.add_argument("--json", action="store_true", help="print JSON")
+    val.set_defaults(func=calibrate_validate_command)
     bench = sub.add_parser("bench", help="time triangulation of whole frames")
     bench.add_argument("--width", type=int, default=1280)
     bench.add_argument("--height", type=int, default=960)
@@ -138,6 +155,64 @@ def _scanner_text(data: dict[str, Any]) -> str:
                          f"{base['triangulation_error_mm']:.4f} mm "
                          f"({base.get('triangulation_error_ratio', float('nan')):.1f}×)")
     return "\n".join(lines)
+
+
+def scan_sphere_on_rig(out: Path, calibration, size_mm: float, angles: list[float]) -> None:
+    """``ltstudio simulate scan`` of the built-in sphere into ``out`` at the calibration's
+    resolution, one sheet per calibrated sheet index (the sweep's sheet count)."""
+    from app.commands.simulate import _camera_settings, run_simulation
+    from processing.rig.scene import SceneSetup
+
+    width, height = calibration.resolution
+    sheet_count = int(calibration.metadata.get("sheet_count", DEFAULT_SHEET_COUNT))
+    setup = SceneSetup(object="sphere", size_mm=size_mm)
+    result = run_simulation(out, "sweep", {"sheets": sheet_count, "angles_rad": angles}, setup,
+                            _camera_settings(setup, width, height), width, height, sheet_count,
+                            angles)
+    if not result["complete"]:
+        raise CommandError(f"the validation scan did not complete ({result['outcome']})")
+
+
+def calibrate_validate_command(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from app.commands.simulate import parse_degrees
+    from processing.calibration.calibration_file import load_calibration
+    from processing.calibration.validation import validate_scan_session
+
+    if args.size_mm is not None and not args.size_mm > 0:
+        raise CommandError(f"--size-mm must be > 0, got {args.size_mm}")
+    try:
+        calibration = load_calibration(args.calibration)
+    except CalibrationError as exc:
+        raise CommandError(str(exc)) from None
+    true_radius = None if args.size_mm is None else 0.5 * args.size_mm
+    start = time.perf_counter()
+    try:
+        if args.session is not None:
+            data = validate_scan_session(args.session, calibration, true_radius_mm=true_radius)
+        else:
+            size = args.size_mm or DEFAULT_SPHERE_MM
+            angles = parse_degrees(args.orientations, "--orientations")
+            with tempfile.TemporaryDirectory(prefix="ltstudio-validate-") as tmp:
+                scan = args.keep_scan or Path(tmp) / "scan"
+                scan_sphere_on_rig(scan, calibration, size, angles)
+                data = validate_scan_session(scan, calibration, true_radius_mm=0.5 * size)
+                data["session"] = str(scan) if args.keep_scan else None
+    except CalibrationError as exc:
+        raise CommandError(str(exc)) from None
+    data.update(calibration=str(args.calibration), seconds=round(time.perf_counter() - start, 2))
+    emit(data, args.json, _validate_text)
+    return 0
+
+
+def _validate_text(data: dict[str, Any]) -> str:
+    return (f"sphere fit   radius {data['radius_mm']:.4f} mm (true {data['true_radius_mm']:.4f} "
+            f"mm): error {data['radius_error_mm']:+.4f} mm\n"
+            f"             RMS {data['rms_mm']:.4f} mm over {data['inliers']} of "
+            f"{data['points']} points\n"
+            f"calibration  {data['calibration']}"
+            + (f"\nscan         {data['session']}" if data.get("session") else ""))
 
 
 def bench_command(args: argparse.Namespace) -> int:

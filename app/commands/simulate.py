@@ -22,6 +22,7 @@ from app.commands.acquire import (DEFAULT_SETTINGS, _load_profile, build_plan, p
 from devices.errors import ProfileError
 from devices.sim.camera import ROOM_LIGHT_SOURCE
 from devices.plans.library import dry_run, plan_fingerprint
+from devices.plans.steps import step_roles
 from devices.profile import parse_profile
 from processing.io.session import SessionWriter
 from processing.rig.description import RigError, load_rig
@@ -56,7 +57,10 @@ def register(subparsers) -> None:
     calib.add_argument("--orientations", default="0,180", metavar="DEG,…")
     calib.add_argument("--sheets", type=int, default=12, help="sheets per orientation")
     calib.add_argument("--sheet-count", type=int, default=256,
-                       help="sheets of a full sweep (the sheets are spread over it)")
+                       help="sheets of a full sweep")
+    calib.add_argument("--probe-sheets", type=int, default=16,
+                       help="without --sheet-range: sheets of the coarse probe per orientation "
+                            "that finds the range crossing the target")
     calib.add_argument("--sheet-range", default=None, metavar="FIRST,LAST",
                        help="spread the sheets over FIRST … LAST only (those crossing the "
                             "target; default the whole sweep)")
@@ -133,8 +137,12 @@ def rig_profile(camera_settings: dict[str, Any], sheet_count: int) -> dict[str, 
 
 def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: SceneSetup,
                    camera_settings: dict[str, Any], width: int, height: int, sheet_count: int,
-                   angles: list[float]) -> dict[str, Any]:
-    """Run ``plan_name`` on the virtual rig into a new session with the ground truth."""
+                   angles: list[float], plan_extra: dict[str, Any] | None = None
+                   ) -> dict[str, Any]:
+    """Run ``plan_name`` on the virtual rig into a new session with the ground truth.
+
+    ``plan_extra`` is stored with the plan record (e.g. the sheet probe that chose a range).
+    """
     _check_out(out)
     spec, steps = build_plan(plan_name, params)
     mapping = rig_profile(camera_settings, sheet_count)
@@ -143,7 +151,8 @@ def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: Sce
     except ProfileError as exc:
         raise CommandError(str(exc)) from None
     summary = dry_run(steps)
-    plan_record = {**spec.to_json(), "fingerprint": plan_fingerprint(steps), **summary.to_json()}
+    plan_record = {**spec.to_json(), "fingerprint": plan_fingerprint(steps), **summary.to_json(),
+                   **(plan_extra or {})}
     truth = ground_truth_attributes(setup, width, height, angles_rad=angles,
                                     sheet_count=sheet_count,
                                     galvo_range_rad=tuple(math.radians(v) for v in GALVO_RANGE_DEG))
@@ -196,15 +205,58 @@ def simulate_scan(args: argparse.Namespace) -> int:
     return 0 if result["complete"] else 1
 
 
+def probe_sheet_range_on_rig(profile, params: dict[str, Any], target_kind: str,
+                             probes: int) -> dict[str, Any]:
+    """Run the coarse sheet probe (plan ``calibration_sheet_probe``) into memory on the rig and
+    find the sheets crossing the target (`processing.calibration.sheet_range`) from the images
+    alone; returns the probe record (range, sheets seen per orientation, seconds)."""
+    from app.commands.acquire import connect_roles
+    from devices.errors import DeviceError
+    from devices.manager import DeviceManager
+    from devices.plans.runner import PlanRunner
+    from processing.calibration.errors import CalibrationError
+    from processing.calibration.sheet_range import probe_range_from_frames
+    from processing.calibration.targets import definition_from_rig_target
+    from processing.io.memory import MemorySink
+
+    start = time.perf_counter()
+    _, steps = build_plan("calibration_sheet_probe", {
+        "probes": probes, "sheet_count": params["sheet_count"],
+        "angles_rad": params["angles_rad"]})
+    sink = MemorySink()
+    manager = DeviceManager(profile)
+    try:
+        devices = connect_roles(manager, step_roles(steps))
+        outcome = PlanRunner(devices, sink).run(steps)
+    except DeviceError as exc:
+        raise CommandError(f"sheet probe stopped: {exc}") from None
+    finally:
+        manager.close_all()
+    if not outcome.completed:
+        raise CommandError("sheet probe cancelled: nothing recorded")
+    target = definition_from_rig_target(CalibrationTarget(kind=target_kind).to_json())
+    try:
+        found = probe_range_from_frames(sink.images, sink.metadata, target,
+                                        sheet_count=params["sheet_count"],
+                                        sheets_needed=params["sheets"])
+    except CalibrationError as exc:
+        raise CommandError(f"sheet probe: {exc}") from None
+    return {**found.to_json(), "seconds": round(time.perf_counter() - start, 3)}
+
+
 def simulate_calibration(args: argparse.Namespace) -> int:
     width, height = parse_resolution(args.resolution)
     angles = parse_degrees(args.orientations, "--orientations")
     if not 1 <= args.sheets <= args.sheet_count:
         raise CommandError(f"--sheets must be within 1 … --sheet-count ({args.sheet_count}), "
                            f"got {args.sheets}")
+    if args.probe_sheets < 2:
+        raise CommandError(f"--probe-sheets must be at least 2, got {args.probe_sheets}")
     setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed,
                        target=CalibrationTarget(kind=args.target))
     params = {"sheets": args.sheets, "sheet_count": args.sheet_count, "angles_rad": angles}
+    camera = _camera_settings(setup, width, height, target=args.target)
+    probe = None
     if args.sheet_range:
         try:
             first, last = (int(v) for v in args.sheet_range.split(","))
@@ -212,10 +264,22 @@ def simulate_calibration(args: argparse.Namespace) -> int:
             raise CommandError(f"--sheet-range {args.sheet_range!r}: expected FIRST,LAST") \
                 from None
         params.update(first_sheet=first, last_sheet=last)
-    result = run_simulation(args.out, "calibration_captures", params, setup,
-                            _camera_settings(setup, width, height, target=args.target),
-                            width, height, args.sheet_count, angles)
-    emit(result, args.json, result_text)
+    else:
+        _check_out(args.out)
+        try:
+            profile = parse_profile(rig_profile(camera, args.sheet_count), "ltstudio simulate")
+        except ProfileError as exc:
+            raise CommandError(str(exc)) from None
+        probe = probe_sheet_range_on_rig(profile, params, args.target, args.probe_sheets)
+        params.update(first_sheet=probe["first_sheet"], last_sheet=probe["last_sheet"])
+    result = run_simulation(args.out, "calibration_captures", params, setup, camera,
+                            width, height, args.sheet_count, angles,
+                            plan_extra={"sheet_probe": probe} if probe else None)
+    if probe:
+        result["sheet_probe"] = probe
+    emit(result, args.json, lambda d: result_text(d) + (
+        f"\nsheet range {d['sheet_probe']['first_sheet']} … {d['sheet_probe']['last_sheet']} "
+        f"from a {len(d['sheet_probe']['probed'])}-sheet probe" if "sheet_probe" in d else ""))
     return 0 if result["complete"] else 1
 
 

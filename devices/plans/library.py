@@ -231,6 +231,20 @@ def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[floa
         yield Checkpoint(f"angle {angle_index} done")
 
 
+@register_plan("calibration_sheet_probe")
+def calibration_sheet_probe(*, sheet_count: int, probes: int = 16,
+                            angles_rad: list[float] | float = (0.0,), target_light: str = "room",
+                            exposure_s: float | None = None) -> Plan:
+    """The coarse probe before the calibration captures: per angle the target (laser off) and
+    ``probes`` sheets spread over the whole sweep, to find the sheets that cross the target
+    (`processing.calibration.sheet_range`); same steps and metadata as `calibration_captures`."""
+    probes = _positive_int("probes", probes)
+    sheet_count = _positive_int("sheet_count", sheet_count)
+    yield from calibration_captures(sheets=min(max(probes, 2), sheet_count),
+                                    sheet_count=sheet_count, angles_rad=angles_rad,
+                                    target_light=target_light, exposure_s=exposure_s)
+
+
 # --- dry run ----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)

@@ -42,9 +42,11 @@ def fit_captures(captures: SessionCaptures, *, target: str | Path | TargetDefini
     else:
         raise CalibrationError(f"{source or 'the session'} does not say which target it "
                                "recorded: pass --target NAME|FILE")
+    metadata: dict = {"source_session": str(source)} if source else {}
+    if captures.sheet_count is not None:
+        metadata["sheet_count"] = captures.sheet_count      # the sweep the indices t refer to
     return calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
-                             sheet_edge=sheet_edge, baseline=baseline,
-                             metadata={"source_session": str(source)} if source else None)
+                             sheet_edge=sheet_edge, baseline=baseline, metadata=metadata or None)
 
 
 def fit_report(fit: ScannerFit, captures: SessionCaptures) -> dict[str, Any]:

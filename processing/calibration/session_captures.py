@@ -27,6 +27,7 @@ class SessionCaptures:
     resolution: tuple[int, int]           # (width, height) of the frames
     ground_truth: dict[str, Any] | None
     frames: dict[str, list[int]]          # orientation name → frame indices used
+    sheet_count: int | None = None        # sheets of a full sweep (the plan's sheet_count)
 
 
 def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
@@ -62,6 +63,27 @@ def read_session_captures(reader) -> SessionCaptures:
             raise CalibrationError(f"{reader.path}: frames are {width}×{height} but the "
                                    f"session's camera is {expected[0]}×{expected[1]}: "
                                    "mismatched resolution")
+    captures, used, bit_depth = group_captures(records, reader.read_frame, str(reader.path))
+    full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
+    try:
+        target = session_target(reader.attributes)
+    except CalibrationError:
+        raise
+    params = (reader.attributes.get("plan") or {}).get("params") or {}
+    sheet_count = params.get("sheet_count")
+    return SessionCaptures(captures, target, full_scale, (width, height),
+                           reader.attributes.get("ground_truth"), used,
+                           int(sheet_count) if isinstance(sheet_count, int) else None)
+
+
+def group_captures(records: list[dict[str, Any]], read_frame, source: str = "captures"
+                   ) -> tuple[list[OrientationCaptures], dict[str, list[int]], int | None]:
+    """Group capture records (``{"frame": i, "metadata": {...}}``) into `OrientationCaptures`.
+
+    ``read_frame(i)`` returns frame ``i``. Used for sessions and for in-memory runs (the
+    sheet-range probe). Returns the captures, the frames used per orientation and the bit
+    depth the camera reported (or None).
+    """
     groups: dict[int, dict[str, Any]] = {}
     bit_depth = None
     for record in records:
@@ -85,31 +107,25 @@ def read_session_captures(reader) -> SessionCaptures:
         else:
             sheet = meta.get("sheet", extra.get("sheet"))
             if sheet is None:
-                raise CalibrationError(f"{reader.path}: frame {frame} is a sheet capture "
+                raise CalibrationError(f"{source}: frame {frame} is a sheet capture "
                                        "without a sheet index")
             group["sheets"][float(sheet)] = frame
     if not groups:
-        raise CalibrationError(f"{reader.path}: no calibration captures (frames with role "
+        raise CalibrationError(f"{source}: no calibration captures (frames with role "
                                "target/sheet): record it with the calibration_captures plan")
     captures, used = [], {}
     for index in sorted(groups):
         group = groups[index]
         angle = group["angle"]
         if angle is None:
-            raise CalibrationError(f"{reader.path}: orientation {index} has no turntable angle")
+            raise CalibrationError(f"{source}: orientation {index} has no turntable angle")
         name = f"orientation {math.degrees(float(angle)):g}°"
         if group["target"] is None:
-            raise CalibrationError(f"{reader.path}: {name} has no target frame (laser off)")
+            raise CalibrationError(f"{source}: {name} has no target frame (laser off)")
         captures.append(OrientationCaptures(
-            float(angle), np.asarray(reader.read_frame(group["target"])),
-            {t: np.asarray(reader.read_frame(f)) for t, f in group["sheets"].items()},
+            float(angle), np.asarray(read_frame(group["target"])),
+            {t: np.asarray(read_frame(f)) for t, f in group["sheets"].items()},
             None if group["background"] is None
-            else np.asarray(reader.read_frame(group["background"])), name))
+            else np.asarray(read_frame(group["background"])), name))
         used[name] = group["frames"]
-    full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
-    try:
-        target = session_target(reader.attributes)
-    except CalibrationError:
-        raise
-    return SessionCaptures(captures, target, full_scale, (width, height),
-                           reader.attributes.get("ground_truth"), used)
+    return captures, used, bit_depth

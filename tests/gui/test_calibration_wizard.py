@@ -3,6 +3,7 @@ judged against the rig's ground truth; and its one-line reasons for bad captures
 from __future__ import annotations
 
 import tomllib
+import types
 
 import numpy as np
 import pytest
@@ -75,3 +76,89 @@ def test_a_single_orientation_is_refused_before_capturing(qtbot, rig_studio):
     tab.orientations_edit.setText("0")
     assert tab.start_capture() is None
     assert "at least two orientations" in tab.status.text()
+
+
+def test_mounting_shows_the_live_grid_and_why_it_is_not_found(qtbot, rig_studio):
+    tab = calibration_tab(rig_studio)
+    tab.target_combo.setCurrentText("dots")
+    with qtbot.waitSignal(tab.grid_shown, timeout=30000) as blocker:
+        tab.mount_target()
+    assert blocker.args[0] == "grid found: 42 points"          # the rig's 7 × 6 dots
+    assert tab.live_grid_running and tab.stack.currentIndex() == 1
+    assert len(tab.grid_item.data) == 42
+    index, frame = tab._live.get()
+    assert not frame.meta.extra["laser_on"]                    # room light, laser off
+    # the live image goes dark (light off): the status says why the grid is not found
+    light = tab._device("light_selector")
+    light.select(None)
+    qtbot.waitUntil(lambda: "too dark" in tab.detection_label.text(), timeout=30000)
+    assert len(tab.grid_item.data) == 0
+    # a result for an older source is dropped
+    shown = tab.detection_label.text()
+    stale = types.SimpleNamespace(found=True, points=np.zeros((1, 1, 2)), reason="")
+    tab._grid_detected(stale, tab._overlay_generation - 1)
+    assert tab.detection_label.text() == shown
+    tab.stop_live_grid()
+    qtbot.waitUntil(lambda: not tab._device("camera").streaming, timeout=10000)
+
+
+def test_an_interrupted_capture_resumes_and_the_calibration_validates_on_the_sphere(
+        qtbot, rig_studio):
+    from processing.io.session import open_session
+
+    tab = calibration_tab(rig_studio)
+    tab.target_combo.setCurrentText("dots")
+    tab.orientations_edit.setText("0,180")      # not what an earlier test left in the settings
+    tab.sheets_spin.setValue(12)
+    tab.auto_range_check.setChecked(True)
+    tab.mount_target()
+    qtbot.waitUntil(lambda: tab.live_grid_running, timeout=10000)
+    stopped, started = [], []
+    tab.capture_stopped.connect(stopped.append)
+    run_capture_plan = tab._run_capture_plan
+
+    def pausing_run(*args, **kwargs):
+        # the captures (not the probe) pause themselves after their 4th frame, on the worker
+        plan = run_capture_plan(*args, **kwargs)
+        put = plan.latest_frame.put
+
+        def put_and_pause(index, frame):
+            put(index, frame)
+            if index >= 3:
+                plan.runner.pause()
+
+        plan.latest_frame.put = put_and_pause
+        started.append(plan)
+        return plan
+
+    tab._run_capture_plan = pausing_run
+    tab.capture_button.click()
+    qtbot.waitUntil(lambda: bool(started) and started[0].paused or "c00000" in tab.status.text(),
+                    timeout=90000)
+    assert started, tab.status.text()
+    tab._run_capture_plan = run_capture_plan
+    tab.cancel_button.click()
+    qtbot.waitUntil(lambda: bool(stopped), timeout=20000)
+    assert tab.resume_button.isEnabled()
+    session = tab._session
+    partial = open_session(session)
+    assert not partial.complete and partial.frames_written >= 4
+    frames_before = partial.frames_written
+    with qtbot.waitSignal(tab.fit_done, timeout=120000):
+        tab.resume_button.click()
+    done = open_session(session)
+    assert done.complete
+    planned = 2 * (1 + tab.sheets_spin.value())
+    assert done.frames_written == planned          # nothing captured twice, nothing missing
+    assert [r["frame"] for r in done.frame_records] == list(range(planned))
+    assert frames_before < planned
+    truth = tab._report["ground_truth"]
+    assert truth["triangulation_error_mm"] <= 0.05
+    tab.to_validation_button.click()
+    assert tab.stack.currentIndex() == 3
+    with qtbot.waitSignal(tab.validation_done, timeout=120000) as blocker:
+        tab.validate_button.click()
+    report = blocker.args[0]
+    assert report["true_radius_mm"] == 20.0
+    assert abs(report["radius_error_mm"]) <= 0.1 and report["rms_mm"] <= 0.4
+    assert "radius" in tab.validation_label.text()

@@ -6,6 +6,14 @@ the target is captured under room light, the laser sweeps the calibration sheets
 session) → results (ray residual image, residual per sheet, calibrated volume in 3D) →
 Accept (save the ``.npz``) or Reject (back to capture). Every step checks its own result and
 says what was wrong and what to do. The 3D view is created only when asked for.
+
+After *Mount target* the capture page shows the live camera (room light on, laser off) with
+the detected grid drawn on it; the detection runs in a background task at a modest rate and a
+result older than the one shown is dropped. By default a coarse probe plan (a few sheets per
+orientation, kept in memory) finds the sheets that cross the target before the captures. An
+interrupted capture (Cancel, device error) can be resumed: *Resume* continues the same
+session at its first unfinished step. *Validate* scans the sphere (mounted by itself on the
+virtual rig) and fits a sphere to the triangulated points: radius error and RMS.
 """
 from __future__ import annotations
 
@@ -18,20 +26,22 @@ from typing import Any
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QSettings, Qt, QTimer, Signal
-from PySide6.QtWidgets import (QComboBox, QFileDialog, QFormLayout, QGroupBox, QHBoxLayout,
-                               QLabel, QLineEdit, QPushButton, QScrollArea, QSpinBox,
-                               QStackedWidget,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout,
+                               QGroupBox, QHBoxLayout, QLabel, QLineEdit, QPushButton,
+                               QScrollArea, QSpinBox, QStackedWidget, QVBoxLayout, QWidget)
 
-from devices.plans.library import dry_run, make_plan
+from devices.plans.library import PlanSpec, dry_run, make_plan
 from processing.calibration.calibration_file import save_calibration
 from processing.calibration.errors import CalibrationError
 from processing.calibration.scanner import detect_target_grid, ray_residual_image
 from processing.calibration.scanner_session import fit_captures, fit_report, load_session_captures
+from processing.calibration.sheet_range import describe_range, probe_range_from_frames
+from processing.calibration.validation import validate_scan_session
+from processing.io.memory import MemorySink
 from processing.calibration.targets import definition_from_rig_target, load_target
-from processing.io.session import SessionWriter
+from processing.io.session import SessionWriter, open_session
 from processing.rig.target import CalibrationTarget
-from widgets.common.plan_task import PlanTask, submit_plan
+from widgets.common.plan_task import LatestFrame, PlanTask, submit_plan
 from widgets.common.workflow_tab import WorkflowTab
 from widgets.spacetime.live_view import LiveImageView
 
@@ -39,6 +49,9 @@ TARGET_KINDS = ("dots", "chessboard")
 BUILTIN_FOR_KIND = {"dots": "dots-10mm", "chessboard": "chessboard-11x6-25mm"}
 ANGLE_TOLERANCE_DEG = 0.2
 DEFAULT_CALIBRATION = Path.home() / "ltstudio-calibration.npz"
+PROBE_SHEETS = 16
+LIVE_DETECT_INTERVAL_MS = 300
+ROOM_LIGHT = "room"
 
 
 def fit_session_folder(folder: str, target, expected_resolution: tuple[int, int] | None):
@@ -66,6 +79,10 @@ class CalibrationTab(WorkflowTab):
     calibration_saved = Signal(str)
     fit_done = Signal()
     fit_failed = Signal(str)
+    capture_stopped = Signal(str)          # the plan's end state when it did not complete
+    validation_done = Signal(dict)
+    validation_failed = Signal(str)
+    grid_shown = Signal(str)               # the live detection status line
 
     def build_body(self) -> QWidget:
         self._plan: PlanTask | None = None
@@ -75,6 +92,12 @@ class CalibrationTab(WorkflowTab):
         self._target = None
         self._detecting = False
         self._last_detected = -1
+        self._overlay_generation = 0
+        self._live = LatestFrame()
+        self._live_camera = None
+        self._live_target = None
+        self._validation: dict[str, Any] | None = None
+        self._validating = False
         self.view3d = None
         body = QWidget()
         self.steps_label = QLabel()
@@ -82,6 +105,7 @@ class CalibrationTab(WorkflowTab):
         self.stack.addWidget(self._target_page())
         self.stack.addWidget(self._capture_page())
         self.stack.addWidget(self._results_page())
+        self.stack.addWidget(self._validation_page())
         self.status = QLabel("")
         self.status.setWordWrap(True)
         self.status.setTextFormat(Qt.RichText)
@@ -96,7 +120,7 @@ class CalibrationTab(WorkflowTab):
         self.stack.currentChanged.connect(self._show_step)
         self._show_step(0)
         self._overlay_timer = QTimer(self)
-        self._overlay_timer.setInterval(200)
+        self._overlay_timer.setInterval(LIVE_DETECT_INTERVAL_MS)
         self._overlay_timer.timeout.connect(self._detect_latest)
         return body
 
@@ -115,6 +139,11 @@ class CalibrationTab(WorkflowTab):
         self.last_sheet_spin = QSpinBox()
         self.last_sheet_spin.setRange(0, 4095)
         self.last_sheet_spin.setValue(156)
+        self.auto_range_check = QCheckBox("find the sheets that cross the target (a coarse "
+                                          f"probe of {PROBE_SHEETS} sheets first)")
+        self.auto_range_check.setChecked(True)
+        self.auto_range_check.toggled.connect(self._auto_range_toggled)
+        self._auto_range_toggled(True)
         self.mount_button = QPushButton("Mount target")
         self.mount_button.clicked.connect(self.mount_target)
         self.to_capture_button = QPushButton("Next: capture →")
@@ -123,8 +152,9 @@ class CalibrationTab(WorkflowTab):
         self.refit_button.clicked.connect(self._choose_session)
         help_text = QLabel("Stand the target on the turntable, centred, its printed face "
                            "towards the camera. On the virtual rig, <i>Mount target</i> puts it "
-                           "there. The sheets are spread over the range that crosses the "
-                           "target (check its result after the capture).")
+                           "there; the live view then shows the grid it finds. The sheets are "
+                           "spread over the range that crosses the target, found by a short "
+                           "probe (or give the range by hand).")
         help_text.setWordWrap(True)
         form = QFormLayout(page)
         form.addRow(help_text)
@@ -136,6 +166,7 @@ class CalibrationTab(WorkflowTab):
         sheets_range.addWidget(QLabel("…"))
         sheets_range.addWidget(self.last_sheet_spin)
         form.addRow("Sheet range:", sheets_range)
+        form.addRow("", self.auto_range_check)
         buttons = QHBoxLayout()
         buttons.addWidget(self.mount_button)
         buttons.addWidget(self.to_capture_button)
@@ -158,6 +189,11 @@ class CalibrationTab(WorkflowTab):
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setEnabled(False)
         self.cancel_button.clicked.connect(self.cancel_capture)
+        self.resume_button = QPushButton("Resume")
+        self.resume_button.setEnabled(False)
+        self.resume_button.setToolTip("continue the interrupted capture at its first unfinished "
+                                      "step, in the same session")
+        self.resume_button.clicked.connect(self.resume_capture)
         self.back_button = QPushButton("← Target")
         self.back_button.clicked.connect(lambda: self.stack.setCurrentIndex(0))
         self.detection_label = QLabel("")
@@ -166,6 +202,7 @@ class CalibrationTab(WorkflowTab):
         buttons.addWidget(self.back_button)
         buttons.addWidget(self.capture_button)
         buttons.addWidget(self.cancel_button)
+        buttons.addWidget(self.resume_button)
         buttons.addStretch(1)
         layout = QVBoxLayout(page)
         layout.addWidget(self.view, 1)
@@ -196,6 +233,8 @@ class CalibrationTab(WorkflowTab):
         self.accept_button.clicked.connect(self.accept_calibration)
         self.reject_button = QPushButton("Reject")
         self.reject_button.clicked.connect(self.reject_calibration)
+        self.to_validation_button = QPushButton("Validate on the sphere →")
+        self.to_validation_button.clicked.connect(lambda: self.stack.setCurrentIndex(3))
         plots = QHBoxLayout()
         plots.addWidget(self.residual_plot, 1)
         plots.addWidget(self.sheet_plot, 1)
@@ -206,14 +245,50 @@ class CalibrationTab(WorkflowTab):
         save.addWidget(browse)
         save.addWidget(self.accept_button)
         save.addWidget(self.reject_button)
+        save.addWidget(self.to_validation_button)
         layout = QVBoxLayout(page)
-        layout.addLayout(plots, 1)
         layout.addWidget(self.results_label)
         layout.addLayout(save)
+        layout.addLayout(plots, 1)
         return page
 
+    def _validation_page(self) -> QWidget:
+        page = QGroupBox("4 · Validation: scan the sphere, fit a sphere to the points")
+        self.sphere_spin = QDoubleSpinBox()
+        self.sphere_spin.setRange(1.0, 500.0)
+        self.sphere_spin.setDecimals(3)
+        self.sphere_spin.setValue(40.0)
+        self.sphere_spin.setSuffix(" mm")
+        self.validate_button = QPushButton("Validate")
+        self.validate_button.clicked.connect(self.start_validation)
+        back = QPushButton("← Results")
+        back.clicked.connect(lambda: self.stack.setCurrentIndex(2))
+        self.validation_plot = pg.PlotWidget(title="distance from the fitted sphere (mm)")
+        self.validation_plot.setLabel("bottom", "residual (mm)")
+        self.validation_plot.setLabel("left", "points")
+        self.validation_label = QLabel("Stand the reference sphere on the turntable (on the "
+                                       "virtual rig, Validate mounts it) and press Validate.")
+        self.validation_label.setWordWrap(True)
+        self.validation_label.setTextFormat(Qt.RichText)
+        form = QFormLayout()
+        form.addRow("Sphere diameter:", self.sphere_spin)
+        buttons = QHBoxLayout()
+        buttons.addWidget(back)
+        buttons.addWidget(self.validate_button)
+        buttons.addStretch(1)
+        layout = QVBoxLayout(page)
+        layout.addLayout(form)
+        layout.addLayout(buttons)
+        layout.addWidget(self.validation_label)
+        layout.addWidget(self.validation_plot, 1)
+        return page
+
+    def _auto_range_toggled(self, on: bool) -> None:
+        self.first_sheet_spin.setEnabled(not on)
+        self.last_sheet_spin.setEnabled(not on)
+
     def _show_step(self, index: int) -> None:
-        names = ["Target", "Capture", "Results"]
+        names = ["Target", "Capture", "Results", "Validation"]
         self.steps_label.setText("  →  ".join(f"<b>{n}</b>" if i == index else n
                                               for i, n in enumerate(names)))
 
@@ -251,8 +326,9 @@ class CalibrationTab(WorkflowTab):
     def mount_target(self) -> None:
         scene = self._rig_scene()
         if scene is None:
-            self._say("Mount the target by hand (the camera is not the virtual rig's), then "
-                      "go to Capture.")
+            self._say("Mount the target by hand (the camera is not the virtual rig's); the "
+                      "live view shows the grid it finds, then press Capture.")
+            self.start_live_grid()
             return
         kind = self.target_combo.currentText()
 
@@ -261,15 +337,84 @@ class CalibrationTab(WorkflowTab):
             scene.configure(setup)
             return kind
 
-        self.context.tasks.submit(mount, name=f"Mount {kind} target",
-                                  on_return=lambda k: self._say(f"{k} target mounted on the "
-                                                                "turntable; next: capture"))
+        def mounted(k) -> None:
+            self._say(f"{k} target mounted on the turntable: check the grid in the live view, "
+                      "then capture")
+            self.start_live_grid()
+
+        self.context.tasks.submit(mount, name=f"Mount {kind} target", on_return=mounted)
+
+    # live grid -------------------------------------------------------------------------------
+    def start_live_grid(self) -> bool:
+        """Stream the camera (room light on, laser off) with the detected grid drawn on it."""
+        camera = self._device("camera")
+        if camera is None or not hasattr(camera, "start_stream"):
+            self._say("no streaming camera is connected: connect the camera", error=True)
+            return False
+        if self._live_camera is not None or self._plan is not None:
+            return True
+        try:
+            self._live_target = self._target_definition()
+        except CalibrationError as exc:
+            self._say(str(exc), error=True)
+            return False
+        light, projector = self._device("light_selector"), self._device("sheet_projector")
+        live, count = self._live, [0]
+
+        def on_frame(frame) -> None:
+            count[0] += 1
+            live.put(count[0], frame)
+
+        def start() -> None:
+            if projector is not None:
+                projector.set_laser(False)
+            if light is not None and ROOM_LIGHT in tuple(light.sources):
+                light.select(ROOM_LIGHT)
+            camera.start_stream(on_frame)
+
+        self._live_camera = camera
+        self._new_overlay_source(self._live)
+        self.stack.setCurrentIndex(1)
+        self.detection_label.setText("live view: looking for the grid …")
+        self.context.tasks.submit(start, name="Live view with grid")
+        return True
+
+    def stop_live_grid(self, then=None) -> None:
+        """Stop the live stream (in the background); ``then()`` runs once it has stopped."""
+        camera, self._live_camera = self._live_camera, None
+        if camera is None:
+            if then is not None:
+                then()
+            return
+        self._overlay_timer.stop()
+        self.context.tasks.submit(camera.stop_stream, name="Stop live view",
+                                  on_return=(lambda _r: then()) if then else None)
+
+    @property
+    def live_grid_running(self) -> bool:
+        return self._live_camera is not None
+
+    def _new_overlay_source(self, source) -> None:
+        self._overlay_source = source
+        self._overlay_generation += 1
+        self._last_detected = -1
+        self.grid_item.setData([], [])
+        self.curve_item.setData([], [])
+        self.view.set_source(source)
+        self._overlay_timer.start()
 
     # step 2: capture -------------------------------------------------------------------------
     def start_capture(self) -> PlanTask | None:
-        """Run the calibration plan into a new session; the fit follows by itself."""
+        """Run the calibration plan into a new session; the fit follows by itself.
+
+        With the automatic sheet range, a coarse probe plan runs first (frames in memory) and
+        a background task finds the sheets that cross the target; the captures follow.
+        """
         if self._plan is not None:
             return self._plan
+        if self._live_camera is not None:
+            self.stop_live_grid(then=self.start_capture)
+            return None
         projector = self._device("sheet_projector")
         camera = self._device("camera")
         if projector is None or camera is None or self._device("turntable") is None:
@@ -282,20 +427,85 @@ class CalibrationTab(WorkflowTab):
             self._say(str(exc), error=True)
             return None
         count = int(projector.sheet_count)
+        if self.auto_range_check.isChecked():
+            return self._start_probe(target, angles, count)
         first, last = self.first_sheet_spin.value(), min(self.last_sheet_spin.value(), count - 1)
+        return self._start_captures(target, angles, count, first, last)
+
+    def _start_probe(self, target, angles, count) -> PlanTask | None:
+        spec = {"name": "calibration_sheet_probe",
+                "params": {"probes": PROBE_SHEETS, "sheet_count": count, "angles_rad": angles}}
+        try:
+            steps = list(make_plan(spec))
+        except ValueError as exc:
+            self._say(f"cannot plan the sheet probe: {exc}", error=True)
+            return None
+        sink = MemorySink()
+        plan = submit_plan(self.context, steps, name="Calibration sheet probe", writer=sink,
+                           start=False)
+        sheets_needed = self.sheets_spin.value()
+
+        def probed(*_args) -> None:
+            self._plan = None
+            self._overlay_timer.stop()
+            if plan.task.state != "done":
+                self._capture_controls(running=False)
+                self._say(f"sheet probe {plan.task.state}: press Capture to start again",
+                          error=True)
+                self.capture_stopped.emit(plan.task.state)
+                return
+            task = self.context.tasks.submit(
+                probe_range_from_frames, sink.images, sink.metadata, target, sheet_count=count,
+                sheets_needed=sheets_needed, name="Find the sheet range", start=False,
+                report_errors=False)
+            task.returned.connect(lambda found: self._range_found(found, target, angles, count))
+            task.errored.connect(self._range_failed)
+            task.start()
+
+        plan.task.finished.connect(probed)
+        self._plan, self._target = plan, target
+        self._new_overlay_source(plan.latest_frame)
+        self._capture_controls(running=True)
+        self._say("probing which sheets cross the target …")
+        plan.task.start()
+        return plan
+
+    def _range_failed(self, exc: BaseException, _traceback: str) -> None:
+        self._capture_controls(running=False)
+        text = str(exc) if isinstance(exc, CalibrationError) else f"sheet probe failed: {exc!r}"
+        self._say(text, error=True)
+        self.fit_failed.emit(text)
+
+    def _range_found(self, found, target, angles, count) -> None:
+        self.first_sheet_spin.setValue(found.first)
+        self.last_sheet_spin.setValue(found.last)
+        self._probe = found.to_json()
+        self._say(describe_range(found))
+        self._start_captures(target, angles, count, found.first, found.last)
+
+    def _capture_controls(self, *, running: bool) -> None:
+        self.capture_button.setEnabled(not running)
+        self.cancel_button.setEnabled(running)
+        self.resume_button.setEnabled(False)
+
+    def _start_captures(self, target, angles, count, first, last) -> PlanTask | None:
         params = {"sheets": self.sheets_spin.value(), "sheet_count": count,
                   "angles_rad": angles, "first_sheet": first, "last_sheet": last}
         spec = {"name": "calibration_captures", "params": params}
         try:
             steps = list(make_plan(spec))
         except ValueError as exc:
+            self._capture_controls(running=False)
             self._say(f"cannot plan the capture: {exc}", error=True)
             return None
+        projector, camera = self._device("sheet_projector"), self._device("camera")
         folder = Path(tempfile.mkdtemp(prefix="ltstudio-calibration-"))
         profile = {role: config.to_json() for role, config in
                    self.context.devices.profile.roles.items()}
+        probe = getattr(self, "_probe", None) if self.auto_range_check.isChecked() else None
         writer = SessionWriter.create(folder, profile=profile,
-                                      plan={**spec, "target": target.to_json()},
+                                      plan={**spec, "target": target.to_json(),
+                                            **({"sheet_probe": probe} if probe else {})},
                                       capacity=dry_run(steps).captures)
         scene = self._rig_scene()
         if scene is not None:
@@ -303,20 +513,40 @@ class CalibrationTab(WorkflowTab):
                                                                          projector, angles)})
         self._target, self._session = target, str(folder)
         self._angles_requested = angles
+        return self._run_capture_plan(steps, writer, 0, f"capturing into {folder}")
+
+    def _run_capture_plan(self, steps, writer, skip_steps: int, message: str) -> PlanTask:
         plan = submit_plan(self.context, steps, name="Calibration captures", writer=writer,
-                           start=False)
+                           skip_steps=skip_steps, start=False)
         plan.task.finished.connect(self._capture_finished)
         self._plan = plan
-        self._last_detected = -1
-        self.grid_item.setData([], [])
-        self.curve_item.setData([], [])
-        self.view.set_source(plan.latest_frame)
-        self._overlay_timer.start()
-        self.capture_button.setEnabled(False)
-        self.cancel_button.setEnabled(True)
-        self._say(f"capturing into {folder}")
+        self._new_overlay_source(plan.latest_frame)
+        self._capture_controls(running=True)
+        self._say(message)
         plan.task.start()
         return plan
+
+    def resume_capture(self) -> PlanTask | None:
+        """Continue the interrupted capture session at its first unfinished step."""
+        if self._plan is not None or self._session is None:
+            return None
+        try:
+            reader = open_session(self._session)
+            spec = PlanSpec.from_json(reader.plan, f"{self._session} plan")
+            steps = list(make_plan(spec))
+            done = reader.steps_done
+            if reader.complete or done >= len(steps):
+                raise CalibrationError("the capture is already complete")
+            writer = SessionWriter.reopen(self._session, capacity=dry_run(steps).captures)
+        except (CalibrationError, ValueError, OSError) as exc:
+            self._say(f"cannot resume {self._session}: {exc}", error=True)
+            return None
+        self._angles_requested = [float(a) for a in spec.params.get("angles_rad", [])]
+        if self._target is None and isinstance(reader.plan.get("target"), dict):
+            from processing.calibration.targets import TargetDefinition
+            self._target = TargetDefinition.from_mapping(reader.plan["target"], "session target")
+        return self._run_capture_plan(steps, writer, done, f"resuming {self._session} at step "
+                                      f"{done + 1} of {len(steps)}")
 
     @staticmethod
     def _ground_truth(scene, camera, projector, angles) -> dict[str, Any]:
@@ -335,9 +565,11 @@ class CalibrationTab(WorkflowTab):
 
     def _detect_latest(self) -> None:
         """Timer: find the grid on the newest target frame (laser off) in the background."""
-        if self._plan is None or self._detecting or self._target is None:
+        target = self._target if self._plan is not None else self._live_target
+        source = getattr(self, "_overlay_source", None)
+        if source is None or self._detecting or target is None:
             return
-        index, frame = self._plan.latest_frame.get()
+        index, frame = source.get()
         if frame is None or index == self._last_detected:
             return
         extra = getattr(frame.meta, "extra", None) or {}
@@ -346,34 +578,44 @@ class CalibrationTab(WorkflowTab):
         self._last_detected, self._detecting = index, True
         bit_depth = extra.get("bit_depth")
         full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
-        image, target = np.asarray(frame.image), self._target
+        image = np.asarray(frame.image)
+        generation = self._overlay_generation
 
         def detect():
             return detect_target_grid(image, target, full_scale=full_scale)
 
-        self.context.tasks.submit(detect, name="Detect target grid",
-                                  on_return=self._grid_detected, report_errors=False)
+        def failed(exc, _tb) -> None:
+            self._detecting = False
 
-    def _grid_detected(self, detection) -> None:
+        self.context.tasks.submit(detect, name="Detect target grid",
+                                  on_return=lambda d: self._grid_detected(d, generation),
+                                  on_error=failed, report_errors=False)
+
+    def _grid_detected(self, detection, generation: int | None = None) -> None:
         self._detecting = False
+        if generation is not None and generation != self._overlay_generation:
+            return                      # stale: the view shows another source by now
         if detection.found:
             points = detection.points.reshape(-1, 2)
             self.grid_item.setData(points[:, 0], points[:, 1])
-            self.detection_label.setText(f"grid found: {len(points)} points")
+            text = f"grid found: {len(points)} points"
         else:
             self.grid_item.setData([], [])
-            self.detection_label.setText(f"grid not found: {detection.reason}")
+            text = f"grid not found: {detection.reason}"
+        self.detection_label.setText(text)
+        self.grid_shown.emit(text)
 
     def _capture_finished(self, *_args) -> None:
         plan, self._plan = self._plan, None
         self._overlay_timer.stop()
-        self.capture_button.setEnabled(True)
-        self.cancel_button.setEnabled(False)
+        self._capture_controls(running=False)
         if plan is None:
             return
         if plan.task.state != "done":
+            self.resume_button.setEnabled(True)
             self._say(f"capture {plan.task.state}: frames so far are kept in {self._session}; "
-                      "press Capture to start again", error=True)
+                      "press Resume to continue it, or Capture to start again", error=True)
+            self.capture_stopped.emit(plan.task.state)
             return
         problem = self._check_angles()
         if problem:
@@ -485,6 +727,102 @@ class CalibrationTab(WorkflowTab):
         if self.view3d is not None:
             self._fill_3d()
 
+    # step 4: validation ------------------------------------------------------------------------
+    def start_validation(self) -> PlanTask | None:
+        """Scan the sphere (a sweep over every sheet), then fit it in the background."""
+        if self._fit is None:
+            self._say("nothing to validate: fit a calibration first", error=True)
+            return None
+        if self._plan is not None or self._validating:
+            return None
+        if self._live_camera is not None:
+            self.stop_live_grid(then=self.start_validation)
+            return None
+        projector, camera = self._device("sheet_projector"), self._device("camera")
+        if projector is None or camera is None or self._device("turntable") is None:
+            self._say("connect the camera, sheet projector and turntable first", error=True)
+            return None
+        calibration = self._fit.calibration
+        height, width = camera.sensor_shape
+        if tuple(calibration.resolution) != (width, height):
+            self._say("the calibration is for another camera resolution: mismatched "
+                      "resolution", error=True)
+            return None
+        size = float(self.sphere_spin.value())
+        scene = self._rig_scene()
+        self._validating = True
+        self.validate_button.setEnabled(False)
+        if scene is not None:
+            def mount():
+                scene.configure(replace(scene.setup(), target=None, object="sphere",
+                                        size_mm=size))
+
+            task = self.context.tasks.submit(mount, name="Mount the sphere", start=False)
+            task.returned.connect(lambda _r: self._scan_sphere(projector, calibration, size))
+            task.errored.connect(lambda exc, _tb: self._validation_error(f"{exc}"))
+            task.start()
+            return None
+        return self._scan_sphere(projector, calibration, size)
+
+    def _scan_sphere(self, projector, calibration, size: float) -> PlanTask | None:
+        spec = {"name": "sweep", "params": {"sheets": int(projector.sheet_count),
+                                            "angles_rad": [0.0]}}
+        steps = list(make_plan(spec))
+        folder = Path(tempfile.mkdtemp(prefix="ltstudio-validation-"))
+        profile = {role: config.to_json() for role, config in
+                   self.context.devices.profile.roles.items()}
+        writer = SessionWriter.create(folder, profile=profile, plan=spec,
+                                      capacity=dry_run(steps).captures)
+        plan = submit_plan(self.context, steps, name="Validation scan", writer=writer,
+                           start=False)
+
+        def scanned(*_args) -> None:
+            self._plan = None
+            if plan.task.state != "done":
+                self._validation_error(f"validation scan {plan.task.state}")
+                return
+            task = self.context.tasks.submit(validate_scan_session, str(folder), calibration,
+                                             true_radius_mm=0.5 * size, with_residuals=True,
+                                             name="Fit the validation sphere", start=False,
+                                             report_errors=False)
+            task.returned.connect(self._validation_returned)
+            task.errored.connect(lambda exc, _tb: self._validation_error(
+                str(exc) if isinstance(exc, CalibrationError) else f"validation failed: {exc!r}"))
+            task.start()
+
+        plan.task.finished.connect(scanned)
+        self._plan = plan
+        self.validation_label.setText(f"scanning the sphere into {folder} …")
+        plan.task.start()
+        return plan
+
+    def _validation_error(self, text: str) -> None:
+        self._validating = False
+        self.validate_button.setEnabled(True)
+        self.validation_label.setText(f'<span style="color:#c00000">{text}</span>')
+        self._say(text, error=True)
+        self.validation_failed.emit(text)
+
+    def _validation_returned(self, report: dict[str, Any]) -> None:
+        self._validating = False
+        self.validate_button.setEnabled(True)
+        self._validation = report
+        residual = np.asarray(report.pop("residuals_mm", []), float)
+        self.validation_plot.clear()
+        if residual.size:
+            top = max(float(np.percentile(np.abs(residual), 99.5)), 1e-3)
+            counts, edges = np.histogram(residual, bins=60, range=(-top, top))
+            self.validation_plot.addItem(pg.BarGraphItem(x=0.5 * (edges[:-1] + edges[1:]),
+                                                         height=counts, width=edges[1] - edges[0],
+                                                         brush="#40a060"))
+        self.validation_label.setText(
+            f"sphere radius <b>{report['radius_mm']:.4f} mm</b> (true "
+            f"{report['true_radius_mm']:.4f} mm): error <b>{report['radius_error_mm']:+.4f} "
+            f"mm</b>; RMS from the fitted sphere <b>{report['rms_mm']:.4f} mm</b> over "
+            f"{report['inliers']} of {report['points']} points")
+        self._say("validation done")
+        self.validation_done.emit(report)
+
     # 3D view (created on demand) ---------------------------------------------------------------
     def show_3d(self) -> None:
         if self.view3d is None:
@@ -564,6 +902,7 @@ class CalibrationTab(WorkflowTab):
 
     # lifetime and settings -----------------------------------------------------------------------
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
+        self.stop_live_grid()
         if self.view3d is not None:
             self.view3d.close()
         super().closeEvent(event)
@@ -575,6 +914,8 @@ class CalibrationTab(WorkflowTab):
         settings.setValue("first_sheet", self.first_sheet_spin.value())
         settings.setValue("last_sheet", self.last_sheet_spin.value())
         settings.setValue("calibration_path", self.path_edit.text())
+        settings.setValue("auto_sheet_range", self.auto_range_check.isChecked())
+        settings.setValue("sphere_mm", self.sphere_spin.value())
 
     def restore_settings(self, settings: QSettings) -> None:
         target = settings.value("target", "dots")
@@ -585,3 +926,6 @@ class CalibrationTab(WorkflowTab):
         self.first_sheet_spin.setValue(int(settings.value("first_sheet", 17)))
         self.last_sheet_spin.setValue(int(settings.value("last_sheet", 156)))
         self.path_edit.setText(str(settings.value("calibration_path", str(DEFAULT_CALIBRATION))))
+        self.auto_range_check.setChecked(str(settings.value("auto_sheet_range", True)).lower()
+                                         in ("true", "1"))
+        self.sphere_spin.setValue(float(settings.value("sphere_mm", 40.0)))
