@@ -51,12 +51,13 @@ def no_leaked_threads():
     assert not leaked, f"test leaked threads: {[t.name for t in leaked]}"
 
 
-@pytest.fixture(scope="session", autouse=True)
-def isolated_settings(tmp_path_factory):
-    """QSettings of the tests go to a temporary folder, never the user's."""
+@pytest.fixture(autouse=True)
+def isolated_settings(tmp_path_factory, monkeypatch):
+    """Each test gets fresh QSettings and a fresh sessions folder, never the user's (nor
+    another test's: a studio started in one test must not restore what an earlier test left)."""
     folder = tmp_path_factory.mktemp("settings")
-    os.environ["XDG_CONFIG_HOME"] = str(folder)
-    os.environ["LTSTUDIO_SESSIONS_DIR"] = str(tmp_path_factory.mktemp("sessions"))
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(folder))
+    monkeypatch.setenv("LTSTUDIO_SESSIONS_DIR", str(tmp_path_factory.mktemp("sessions")))
     try:
         from PySide6.QtCore import QSettings
     except ImportError:  # pure tests may run without Qt
