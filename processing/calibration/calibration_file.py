@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -38,6 +36,7 @@ import numpy as np
 from processing.calibration.errors import CalibrationError
 from processing.calibration.rays import RayField
 from processing.calibration.sheets import SheetModel
+from processing.io.atomic import atomic_path
 
 FORMAT_VERSION = 1
 _KEYS = ("format_version", "ray_origin", "ray_direction", "ray_residual_mm",
@@ -99,17 +98,8 @@ def save_calibration(path: str | Path, calibration: ScannerCalibration) -> Path:
         "metadata_json": np.str_(json.dumps(meta, default=float)),
     }
     _check_arrays(arrays, str(path), None)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            np.savez(stream, **arrays)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as temporary, open(temporary, "wb") as stream:
+        np.savez(stream, **arrays)
     return path
 
 

@@ -5,13 +5,12 @@ never leaves a file that looks like a result.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pyvista as pv
 
+from processing.io.atomic import atomic_path
 from processing.mesh.organized import MeshError
 
 MESH_FORMATS = (".ply", ".stl", ".obj")
@@ -32,16 +31,8 @@ def to_polydata(vertices: np.ndarray, faces: np.ndarray) -> pv.PolyData:
 
 
 def _atomic(path: Path, write) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix,
-                                         dir=path.parent)
-    os.close(handle)
-    try:
-        write(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as temporary:
+        write(str(temporary))
     return path
 
 

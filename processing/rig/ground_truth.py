@@ -7,13 +7,12 @@ ray of every pixel in the liquid (`true_viewing_rays`) and the true sheet surfac
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from processing.io.atomic import atomic_path
 from processing.optics.refraction import cross_wall
 from processing.rig.description import RigGeometry
 from processing.rig.scene import SceneSetup, inclusion_spheres
@@ -58,14 +57,8 @@ def write_ground_truth_mesh(folder: str | Path, setup: SceneSetup) -> Path:
     """Write the mounted mesh (α = 0, world mm) as ``folder/ground_truth.ply``, atomically."""
     folder = Path(folder)
     target = folder / GROUND_TRUTH_MESH
-    fd, temporary = tempfile.mkstemp(suffix=".ply", dir=folder, prefix=".ground_truth.")
-    os.close(fd)
-    try:
-        setup.mounted_mesh().save(temporary, binary=True)
-        os.replace(temporary, target)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_path(target) as temporary:
+        setup.mounted_mesh().save(str(temporary), binary=True)
     return target
 
 

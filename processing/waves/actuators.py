@@ -9,8 +9,6 @@ Loading never executes anything and names the file and field of any bad value.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -18,6 +16,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from processing.io.atomic import atomic_write_text
 
 ACTUATOR_FORMAT = 1
 
@@ -230,19 +230,7 @@ def save_actuator(profile: ActuatorProfile, path: str | Path) -> Path:
     import tomli_w
 
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     text = ("# Actuator profile of Light Transport Studio (seed §5.4–5.5.1).\n"
             "# gain: G(f), wave amplitude per unit drive, in m per full-scale unit.\n"
             + tomli_w.dumps(profile.to_toml_dict()))
-    handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                         dir=target.parent)
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, target)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    return target
+    return atomic_write_text(target, text)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from processing.waves.actuators import (
     ActuatorProfile, ActuatorProfileError, actuator_names, load_actuator, save_actuator,
 )
 from processing.waves.characterisation import gain_table
+from processing.io.atomic import atomic_write_text
 from processing.io.memory import MemorySink
 from processing.waves.preview import Preview, compute_preview
 from processing.waves.synthesis import SynthesisPlan, frequency_verdict, plan_synthesis
@@ -49,11 +49,7 @@ def user_actuator_dir() -> Path:
 
 def write_preset(path: Path, data: dict[str, Any]) -> None:
     """Write a preset (JSON) atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(handle, "w", encoding="utf-8") as stream:
-        json.dump({"format": PRESET_FORMAT, **data}, stream, indent=2)
-    os.replace(temporary, path)
+    atomic_write_text(path, json.dumps({"format": PRESET_FORMAT, **data}, indent=2))
 
 
 def read_preset(path: Path) -> dict[str, Any]:
