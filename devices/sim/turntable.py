@@ -172,13 +172,10 @@ class SimTurntable(SceneDevice):
     @staticmethod
     def _end(move: _Move, error: DeviceError) -> None:
         move.status.set_exception(error)
-        if move.thread is not threading.current_thread():
-            move.thread.join()
+        _join(move.thread)
 
     def _join_last_thread(self) -> None:
-        thread = self._last_thread
-        if thread is not None and thread is not threading.current_thread():
-            thread.join()
+        _join(self._last_thread)
 
     # -- reporting ---------------------------------------------------------------------------
     def identify(self) -> str:
@@ -200,3 +197,14 @@ class SimTurntable(SceneDevice):
         for target in (start + math.radians(0.5), start):
             self.move_to(target).wait(timeout=5.0 + math.radians(0.5) / self._speed_rad_per_s)
         return {"identify": self.identify(), "state": self.state()}
+
+
+def _join(thread: threading.Thread | None) -> None:
+    """Join a move thread, unless it is this thread or not started yet.
+
+    A move is published before its thread starts; interrupted in that window, its thread
+    finds ``wake`` set and returns at once, so there is nothing to wait for.
+    """
+    if thread is not None and thread is not threading.current_thread() \
+            and thread.ident is not None:
+        thread.join()
