@@ -1,7 +1,9 @@
 """A stoppable device thread: the one shape of every stream and render loop in the device layer."""
 from __future__ import annotations
 
+import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -36,3 +38,26 @@ class WorkerThread:
         if thread is not threading.current_thread():
             thread.join()
         self._thread = None
+
+
+def stream_snaps(stop_event: threading.Event, snap: Callable[[], Any],
+                 on_frame: Callable[[Any], None], fps: float, name: str) -> None:
+    """Call ``on_frame(snap())`` at ``fps`` until ``stop_event`` (a simulated camera's stream loop).
+
+    A failing consumer is logged, never kills the loop; a loop that falls behind carries on at
+    the rate without a burst of catch-up frames.
+    """
+    log = logging.getLogger(__name__)
+    period = 1.0 / fps
+    deadline = time.monotonic()
+    while not stop_event.is_set():
+        try:
+            on_frame(snap())
+        except Exception:  # noqa: BLE001 - the camera thread must survive its consumer
+            log.exception("%s: frame callback failed", name)
+        deadline += period
+        delay = deadline - time.monotonic()
+        if delay > 0:
+            stop_event.wait(delay)
+        else:
+            deadline = time.monotonic()

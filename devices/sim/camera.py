@@ -33,7 +33,7 @@ import numpy as np
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import SceneDevice, SceneSnapshot, setup_from_settings
 from devices.validation import require_finite, validate_roi
-from devices.worker import WorkerThread
+from devices.worker import WorkerThread, stream_snaps
 from processing.optics.sensor import SUPPORTED_BIT_DEPTHS, SensorModel
 from processing.rig.render import shared_renderer
 
@@ -213,16 +213,4 @@ class SimCamera(SceneDevice):
         self._stream.stop()
 
     def _stream_loop(self, on_frame: Callable[[Frame], None]) -> None:
-        period = 1.0 / self.fps
-        deadline = time.monotonic()
-        while not self._stream.stop_event.is_set():
-            try:
-                on_frame(self.snap())
-            except Exception:  # a failing consumer must not kill the camera thread silently
-                log.exception("sim-camera: frame callback failed")
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                self._stream.stop_event.wait(delay)
-            else:
-                deadline = time.monotonic()  # fell behind: carry on at the rate, no burst
+        stream_snaps(self._stream.stop_event, self.snap, on_frame, self.fps, "sim-camera")

@@ -25,7 +25,7 @@ import numpy as np
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import RigScene, SceneDevice, get_scene
 from devices.validation import require_finite, validate_roi
-from devices.worker import WorkerThread
+from devices.worker import WorkerThread, stream_snaps
 from processing.waves.actuators import ActuatorProfileError, ResonanceModel, load_actuator
 from processing.waves.physics import wave_number
 from processing.waves.synthesis import reflection_angles
@@ -277,16 +277,4 @@ class SimSpotCamera(SceneDevice):
         self._stream.stop()
 
     def _stream_loop(self, on_frame: Callable[[Frame], None]) -> None:
-        period = 1.0 / self.fps
-        deadline = time.monotonic()
-        while not self._stream.stop_event.is_set():
-            try:
-                on_frame(self.snap())
-            except Exception:
-                log.exception("sim-spot-camera: frame callback failed")
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                self._stream.stop_event.wait(delay)
-            else:
-                deadline = time.monotonic()
+        stream_snaps(self._stream.stop_event, self.snap, on_frame, self.fps, "sim-spot-camera")
