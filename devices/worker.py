@@ -61,3 +61,27 @@ def stream_snaps(stop_event: threading.Event, snap: Callable[[], Any],
             stop_event.wait(delay)
         else:
             deadline = time.monotonic()
+
+
+class PacedSnapStream:
+    """Mixin for simulated cameras: ``start_stream`` calls ``on_frame(snap())`` at ``fps``.
+
+    The class provides ``snap()``, ``fps``, ``plugin_name``, ``_require_connected`` and a
+    ``WorkerThread`` in ``self._stream``.
+    """
+
+    @property
+    def streaming(self) -> bool:
+        return self._stream.running
+
+    def start_stream(self, on_frame: Callable[[Any], None]) -> None:
+        """Call ``on_frame`` from a camera thread at ``fps`` frames per second."""
+        self._require_connected("start_stream")
+        if self.streaming:
+            raise RuntimeError(f"{self.plugin_name} is already streaming; "
+                               "call stop_stream() first")
+        self._stream.start(stream_snaps, self._stream.stop_event, self.snap, on_frame,
+                           self.fps, self.plugin_name)
+
+    def stop_stream(self) -> None:
+        self._stream.stop()

@@ -25,7 +25,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -33,7 +32,7 @@ import numpy as np
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import SceneDevice, SceneSnapshot, setup_from_settings
 from devices.validation import require_finite, validate_roi
-from devices.worker import WorkerThread, stream_snaps
+from devices.worker import PacedSnapStream, WorkerThread
 from processing.optics.sensor import SUPPORTED_BIT_DEPTHS, SensorModel
 from processing.rig.render import shared_renderer
 
@@ -76,7 +75,7 @@ def black_level(bit_depth: int) -> int:
     return SensorModel(bit_depth=bit_depth).black_dn
 
 
-class SimCamera(SceneDevice):
+class SimCamera(PacedSnapStream, SceneDevice):
     """Simulated camera of the virtual rig.
 
     Settings: ``width``, ``height`` (sensor, default 640 × 480), ``bit_depth`` (12 or 14),
@@ -197,20 +196,3 @@ class SimCamera(SceneDevice):
                    "laser_on": snapshot.laser_on, "frame_seed": frame_seed,
                    "bit_depth": self.bit_depth, "object": snapshot.object_name})
         return Frame(image, meta)
-
-    @property
-    def streaming(self) -> bool:
-        return self._stream.running
-
-    def start_stream(self, on_frame: Callable[[Frame], None]) -> None:
-        """Call ``on_frame`` from a camera thread at ``fps`` frames per second."""
-        self._require_connected("start_stream")
-        if self.streaming:
-            raise RuntimeError("sim-camera is already streaming; call stop_stream() first")
-        self._stream.start(self._stream_loop, on_frame)
-
-    def stop_stream(self) -> None:
-        self._stream.stop()
-
-    def _stream_loop(self, on_frame: Callable[[Frame], None]) -> None:
-        stream_snaps(self._stream.stop_event, self.snap, on_frame, self.fps, "sim-camera")

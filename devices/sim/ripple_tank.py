@@ -17,7 +17,6 @@ import math
 import threading
 import time
 import weakref
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -25,7 +24,7 @@ import numpy as np
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import RigScene, SceneDevice, get_scene
 from devices.validation import require_finite, validate_roi
-from devices.worker import WorkerThread, stream_snaps
+from devices.worker import PacedSnapStream, WorkerThread
 from processing.waves.actuators import ActuatorProfileError, ResonanceModel, load_actuator
 from processing.waves.physics import wave_number
 from processing.waves.synthesis import reflection_angles
@@ -111,7 +110,7 @@ def get_tank(url: str) -> RippleTank:
         return tank
 
 
-class SimSpotCamera(SceneDevice):
+class SimSpotCamera(PacedSnapStream, SceneDevice):
     """Camera looking at a screen that catches a laser beam reflected off the ripple tank.
 
     Settings: ``width``, ``height`` (default 320 × 240), ``exposure_s`` (default 0.2),
@@ -262,19 +261,3 @@ class SimSpotCamera(SceneDevice):
         rng = np.random.default_rng((self.seed, index))
         image += self.black_level + rng.normal(0.0, 2.0, image.shape)
         return np.clip(np.rint(image), 0, 2 ** self.bit_depth - 1).astype(np.uint16)
-
-    @property
-    def streaming(self) -> bool:
-        return self._stream.running
-
-    def start_stream(self, on_frame: Callable[[Frame], None]) -> None:
-        self._require_connected("start_stream")
-        if self.streaming:
-            raise RuntimeError("sim-spot-camera is already streaming; call stop_stream() first")
-        self._stream.start(self._stream_loop, on_frame)
-
-    def stop_stream(self) -> None:
-        self._stream.stop()
-
-    def _stream_loop(self, on_frame: Callable[[Frame], None]) -> None:
-        stream_snaps(self._stream.stop_event, self.snap, on_frame, self.fps, "sim-spot-camera")

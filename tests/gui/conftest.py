@@ -30,3 +30,23 @@ def make_studio(qtbot):
 @pytest.fixture
 def studio(make_studio):
     return make_studio()
+
+
+@pytest.fixture
+def small_rig_profile(tmp_path):
+    """Factory: the virtual profile at a small camera resolution with a fast turntable (a path)."""
+    import tomllib
+
+    import tomli_w
+
+    from resources import VIRTUAL_PROFILE
+
+    def factory(width: int, height: int):
+        data = tomllib.loads(VIRTUAL_PROFILE.read_text())
+        data["camera"].update(width=width, height=height)
+        data["turntable"].update(speed_deg_per_s=720.0)
+        path = tmp_path / f"small-{width}x{height}.toml"
+        path.write_text(tomli_w.dumps(data))
+        return str(path)
+
+    return factory

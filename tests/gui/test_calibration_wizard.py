@@ -2,25 +2,17 @@
 judged against the rig's ground truth; and its one-line reasons for bad captures."""
 from __future__ import annotations
 
-import tomllib
 import types
 
 import numpy as np
 import pytest
-import tomli_w
 
 from processing.calibration.calibration_file import load_calibration
-from resources import VIRTUAL_PROFILE
 
 
 @pytest.fixture
-def rig_studio(make_studio, tmp_path):
-    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
-    data["camera"].update(width=320, height=240)
-    data["turntable"].update(speed_deg_per_s=720.0)
-    path = tmp_path / "small.toml"
-    path.write_text(tomli_w.dumps(data))
-    return make_studio(profile=str(path), tab=0)
+def rig_studio(make_studio, small_rig_profile):
+    return make_studio(profile=small_rig_profile(320, 240), tab=0)
 
 
 def calibration_tab(window):

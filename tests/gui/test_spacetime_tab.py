@@ -1,24 +1,16 @@
 """Space-time tab: a sweep runs off the GUI thread into a session and its frames are shown."""
 from __future__ import annotations
 
-import tomllib
 
 import numpy as np
 import pytest
-import tomli_w
 
 from processing.io.session import open_session
-from resources import VIRTUAL_PROFILE
 
 
 @pytest.fixture
-def small_studio(make_studio, tmp_path):
-    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
-    data["camera"].update(width=160, height=120)
-    data["turntable"].update(speed_deg_per_s=720.0)
-    path = tmp_path / "small.toml"
-    path.write_text(tomli_w.dumps(data))
-    return make_studio(profile=str(path), tab=1)
+def small_studio(make_studio, small_rig_profile):
+    return make_studio(profile=small_rig_profile(160, 120), tab=1)
 
 
 def spacetime_tab(window):
