@@ -18,6 +18,9 @@ key                    shape, dtype                meaning
 ``metadata_json``      (), str                     JSON: camera_resolution [width, height],
                                                    target, orientations_deg, residuals,
                                                    sheet_model, created, software_version, …
+``laser_direction``    (V, U, 2), float32          optional: unit image direction (l_u, l_v)
+                                                   of the laser ray at each pixel (NaN:
+                                                   unknown), `processing.calibration.laser`
 =====================  ==========================  =========================================
 
 Writing is atomic (temporary file in the same folder, then ``os.replace``).
@@ -66,6 +69,7 @@ class ScannerCalibration:
     sheets: SheetModel
     volume_bounds_mm: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    laser_direction: np.ndarray | None = None      # (V, U, 2) float32, or None
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -97,6 +101,8 @@ def save_calibration(path: str | Path, calibration: ScannerCalibration) -> Path:
         "volume_bounds_mm": np.asarray(calibration.volume_bounds_mm, np.float64),
         "metadata_json": np.str_(json.dumps(meta, default=float)),
     }
+    if calibration.laser_direction is not None:
+        arrays["laser_direction"] = np.asarray(calibration.laser_direction, np.float32)
     _check_arrays(arrays, str(path), None)
     with atomic_path(path) as temporary, open(temporary, "wb") as stream:
         np.savez(stream, **arrays)
@@ -139,6 +145,11 @@ def _check_arrays(arrays: dict[str, np.ndarray], source: str,
         raise bad("sheet_coefficients", f"shape ({len(exponents)}, T + 1)", coefficients.shape)
     if arrays["volume_bounds_mm"].shape != (2, 3):
         raise bad("volume_bounds_mm", "shape (2, 3)", arrays["volume_bounds_mm"].shape)
+    if "laser_direction" in arrays:
+        laser = arrays["laser_direction"]
+        if laser.dtype != np.float32 or laser.shape != (*origin.shape[:2], 2):
+            raise bad("laser_direction", f"float32 shape {(*origin.shape[:2], 2)}",
+                      f"{laser.dtype} {laser.shape}")
     text = arrays["metadata_json"]
     if text.dtype.kind != "U" or text.shape != ():
         raise bad("metadata_json", "a JSON string", f"{text.dtype} {text.shape}")
@@ -188,4 +199,5 @@ def load_calibration(path: str | Path, *,
                     np.isfinite(arrays["ray_direction"]).all(axis=-1).astype(np.int64) * 2)
     sheets = SheetModel(arrays["sheet_exponents"].astype(np.int64), arrays["sheet_coefficients"],
                         str(meta.get("sheet_model", "unknown")))
-    return ScannerCalibration(rays, sheets, arrays["volume_bounds_mm"], meta)
+    return ScannerCalibration(rays, sheets, arrays["volume_bounds_mm"], meta,
+                              arrays.get("laser_direction"))

@@ -14,6 +14,7 @@ from typing import Any
 from processing.calibration.calibration_file import save_calibration
 from processing.calibration.errors import CalibrationError
 from processing.calibration.evaluation import ground_truth_report
+from processing.calibration.laser import laser_image_directions, projector_from_rig
 from processing.calibration.scanner import ScannerFit, calibrate_scanner
 from processing.calibration.session_captures import SessionCaptures, read_session_captures
 from processing.calibration.targets import TargetDefinition, load_target
@@ -45,13 +46,32 @@ def fit_captures(captures: SessionCaptures, *, target: str | Path | TargetDefini
     metadata: dict = {"source_session": str(source)} if source else {}
     if captures.sheet_count is not None:
         metadata["sheet_count"] = captures.sheet_count      # the sweep the indices t refer to
-    return calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
-                             sheet_edge=sheet_edge, baseline=baseline, metadata=metadata or None)
+    fit = calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
+                            sheet_edge=sheet_edge, baseline=baseline, metadata=metadata or None)
+    add_laser_directions(fit, captures)
+    return fit
+
+
+def add_laser_directions(fit: ScannerFit, captures: SessionCaptures) -> None:
+    """Store the per-pixel laser direction in the calibration when the session's profile
+    names the rig (its nominal projector geometry); otherwise the detector keeps its
+    constant ``laser_direction`` parameter (recorded in the metadata either way)."""
+    calibration = fit.calibration
+    if not captures.rig:
+        calibration.metadata["laser_direction"] = "none: the detection parameter applies"
+        return
+    width, height = captures.resolution
+    projector, n_liquid = projector_from_rig(captures.rig, width, height)
+    calibration.laser_direction = laser_image_directions(calibration.rays, projector, n_liquid)
+    position = ", ".join(f"{c:.0f}" for c in projector.position_mm)
+    calibration.metadata["laser_direction"] = (f"per pixel, from the rig's projector at "
+                                               f"({position}) mm")
 
 
 def fit_report(fit: ScannerFit, captures: SessionCaptures) -> dict[str, Any]:
     """The fit's summary plus, for a simulated session, its ground-truth errors."""
     data = fit.summary()
+    data["laser_direction"] = fit.calibration.metadata.get("laser_direction")
     if fit.baseline_camera is not None:
         data["baseline"] = {"model": "pinhole camera + planar sheets",
                             "pinhole_rms_px": fit.baseline_camera.rms_px,

@@ -28,6 +28,7 @@ class SessionCaptures:
     ground_truth: dict[str, Any] | None
     frames: dict[str, list[int]]          # orientation name → frame indices used
     sheet_count: int | None = None        # sheets of a full sweep (the plan's sheet_count)
+    rig: dict[str, Any] | None = None     # the rig description the profile names (nominal)
 
 
 def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
@@ -71,9 +72,11 @@ def read_session_captures(reader) -> SessionCaptures:
         raise
     params = (reader.attributes.get("plan") or {}).get("params") or {}
     sheet_count = params.get("sheet_count")
+    from processing.calibration.laser import rig_from_profile
     return SessionCaptures(captures, target, full_scale, (width, height),
                            reader.attributes.get("ground_truth"), used,
-                           int(sheet_count) if isinstance(sheet_count, int) else None)
+                           int(sheet_count) if isinstance(sheet_count, int) else None,
+                           rig_from_profile(reader.attributes.get("profile")))
 
 
 def group_captures(records: list[dict[str, Any]], read_frame, source: str = "captures"

@@ -156,9 +156,11 @@ def reconstruct_surface(frames, orientations: list[Orientation],
             raise DetectionError(f"orientation {np.degrees(orientation.angle_rad):.1f}° has "
                                  f"{source.shape[0]} frames; a sweep needs at least 3")
         t0 = time.perf_counter()
-        detection = (detect_surface_dask(source, params, workers=workers) if use_dask else
+        laser = calibration.laser_direction
+        detection = (detect_surface_dask(source, params, workers=workers, laser_field=laser)
+                     if use_dask else
                      detect_surface_chunked(source, params, chunk_frames=chunk_frames,
-                                            workers=workers))
+                                            workers=workers, laser_field=laser))
         result.detection_seconds += time.perf_counter() - t0
         result.voxels += int(np.prod(source.shape))
         if progress is not None:

@@ -23,7 +23,7 @@ class CalibrationTarget:
     columns: int = 7              # dots (or squares) across
     rows: int = 6                 # dots (or squares) up
     dot_diameter_mm: float = 4.0
-    margin_mm: float = 6.0
+    margin_mm: float = 3.0        # plate rim around the outer features: calibrates low
     offset_mm: float = 30.0       # front face distance from the turntable axis
     thickness_mm: float = 3.0
     albedo: float = 0.8           # red plate in the fluorescence band

@@ -31,7 +31,7 @@ import numpy as np
 
 from processing.spacetime.median import MedianStream
 from processing.spacetime.params import DetectionError, DetectionParams
-from processing.spacetime.segments import enforce_monotonic, remove_small_segments
+from processing.spacetime.segments import enforce_monotonic, remove_small_segments, trim_edges
 
 #: Frames between pushing frame t and knowing the surface points at frame t − LAG.
 LAG = 4
@@ -39,7 +39,11 @@ LAG = 4
 
 @dataclass(frozen=True)
 class FrameDetections:
-    """Surface points first found at frame ``t``: pixels (v, u) and fractional depth."""
+    """Surface points that became final with frame ``t``: pixels (v, u), fractional depth.
+
+    A depth of NaN withdraws that pixel's earlier point (its pixel lit up again); apply the
+    detections in the order they come.
+    """
 
     t: int
     v: np.ndarray
@@ -107,11 +111,21 @@ def subframe_offset(g_prev: np.ndarray, g_mid: np.ndarray, g_next: np.ndarray) -
     return np.clip(offset, -0.5, 0.5)
 
 
-def passes_criteria(g_u: np.ndarray, g_v: np.ndarray, params: DetectionParams) -> np.ndarray:
-    """g_u ≤ θ_u and angle(line of (g_u, g_v), line of l⃗) ≤ θ_α (element-wise)."""
+def passes_criteria(g_u: np.ndarray, g_v: np.ndarray, params: DetectionParams,
+                    laser: np.ndarray | None = None) -> np.ndarray:
+    """g_u ≤ θ_u and angle(line of (g_u, g_v), line of l⃗) ≤ θ_α (element-wise).
+
+    ``laser``: per-element unit directions ``(N, 2)`` (the calibration's per-pixel field);
+    NaN rows, or None, use ``params.laser_direction``.
+    """
     g_u = np.asarray(g_u, np.float64)
     g_v = np.asarray(g_v, np.float64)
     lu, lv = params.laser_unit
+    if laser is not None:
+        laser = np.asarray(laser, np.float64)
+        known = np.isfinite(laser).all(axis=-1)
+        lu = np.where(known, laser[..., 0], lu)
+        lv = np.where(known, laser[..., 1], lv)
     norm = np.hypot(g_u, g_v)
     along = np.abs(lu * g_u + lv * g_v)
     cos_limit = math.cos(math.radians(params.theta_alpha_deg))
@@ -138,43 +152,48 @@ class SurfaceDetector:
         Detection parameters.
     workers
         Threads of the median filter (default: the CPUs available).
-    first_frame
-        Sweep index of the first frame pushed (for a detector started inside a sweep).
-    keep_range
-        (start, stop) sweep indices whose surface points are recorded (default: all). A
-        detector fed frames start − `LAG` … stop + `LAG` − 1 of a sweep records exactly what a
-        detector fed the whole sweep records for frames start … stop − 1.
+    laser_field
+        ``(V, U, 2)`` unit laser directions in the image per pixel (a calibration's
+        ``laser_direction``; NaN where unknown); default: ``params.laser_direction``
+        everywhere.
 
     Notes
     -----
     Memory is bounded: a few frames of intermediate results, whatever the sweep length.
     `push` returns the detections that became final (frame t − LAG), `finish` the rest and
-    the `DetectionResult`.
+    the `DetectionResult`. With ``params.relit_frames`` a kept point is withdrawn when its
+    pixel lights up again later in the sweep (a shadow boundary or caustic seen past the
+    object, not an opaque surface); the pixel is then free for later edges, and the
+    withdrawal is reported as a detection with depth NaN. Streaming and batch results are
+    the same by construction: batch detection is this class fed the whole sweep.
     """
 
     def __init__(self, shape: tuple[int, int], dtype, params: DetectionParams | None = None,
-                 *, workers: int | None = None, first_frame: int = 0,
-                 keep_range: tuple[int, int] | None = None):
+                 *, workers: int | None = None, laser_field: np.ndarray | None = None):
         shape = tuple(int(s) for s in shape)
         if len(shape) != 2 or min(shape) < 2:
             raise DetectionError(f"frames must be (V, U) with V, U ≥ 2, got shape {shape}")
         self.shape = shape
+        self.laser_field = check_laser_field(laser_field, shape)
         self.dtype = np.dtype(dtype)
         if self.dtype.kind not in "ui":
             raise DetectionError(f"frames must be of an integer dtype, got {self.dtype}")
         self.params = params or DetectionParams()
         self._median = MedianStream(shape, self.dtype, workers=workers) \
             if self.params.median else None
-        self._med: deque[tuple[int, np.ndarray]] = deque(maxlen=3)      # median frames
+        self._med: deque[tuple[int, np.ndarray]] = deque(maxlen=6)      # median frames
         self._gt: deque[tuple[int, np.ndarray]] = deque(maxlen=3)       # g_t images
         self._spatial: deque[tuple[int, tuple]] = deque(maxlen=3)       # dense (g_u, g_v)
         self._cand: deque[tuple] = deque(maxlen=3)     # (t, v, u, offset, passing)
         self._depth = np.full(shape, np.nan, np.float32)
+        # relight watch: halfway level between before and after each kept edge (+inf: none)
+        self._mid = np.full(shape, np.inf, np.float32)
+        self._run = np.zeros(shape, np.uint8)
+        self._revoked: list[tuple[np.ndarray, np.ndarray]] = []
+        self.revoked_total = 0
         self.frames_in = 0
-        self.first_frame = int(first_frame)
-        self.keep_range = (None if keep_range is None
-                           else (int(keep_range[0]), int(keep_range[1])))
         self._finished = False
+        self._prefiltered = False
 
     # -- properties ------------------------------------------------------------------------
     @property
@@ -190,6 +209,8 @@ class SurfaceDetector:
     # -- stages ----------------------------------------------------------------------------
     def _on_median(self, k: int, median: np.ndarray) -> list[FrameDetections]:
         self._med.append((k, median))
+        if self.params.relit_frames > 0 and k >= 4:
+            self._watch_relight(median)
         if self.params.blur_sigma > 0:
             g_v, g_u = np.gradient(median.astype(np.float32))
             sigma = self.params.blur_sigma
@@ -203,6 +224,32 @@ class SurfaceDetector:
                 g_t *= np.float32(0.5)
             return self._on_gt(k - 1, g_t)
         return []
+
+    def _watch_relight(self, median: np.ndarray) -> None:
+        """Withdraw kept points whose pixel lights up again for ``relit_frames`` frames.
+
+        Every kept edge is at least 4 frames old here (kept at frame j when median frame
+        j + 3 arrived), so its own transition is over.
+        """
+        bright = median > self._mid
+        self._run = np.where(bright, self._run + np.uint8(1), np.uint8(0)).astype(np.uint8)
+        relit = self._run >= self.params.relit_frames
+        if relit.any():
+            v, u = np.nonzero(relit)
+            self._depth[v, u] = np.nan
+            self._mid[v, u] = np.inf
+            self._run[v, u] = 0
+            self._revoked.append((v, u))
+            self.revoked_total += len(v)
+
+    def _take_revoked(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._revoked:
+            empty = np.zeros(0, np.int64)
+            return empty, empty
+        v = np.concatenate([r[0] for r in self._revoked]).astype(np.int64)
+        u = np.concatenate([r[1] for r in self._revoked]).astype(np.int64)
+        self._revoked.clear()
+        return v, u
 
     def _on_gt(self, j: int, g_t: np.ndarray) -> list[FrameDetections]:
         self._gt.append((j, blur_gradient(g_t, self.params.blur_sigma)
@@ -228,7 +275,8 @@ class SurfaceDetector:
             frame = dict(self._med)[i]
             g_u = gradient_at(frame, v, u, 1)
             g_v = gradient_at(frame, v, u, 0)
-        good = passes_criteria(g_u, g_v, self.params)
+        laser = None if self.laser_field is None else self.laser_field[v, u]
+        good = passes_criteria(g_u, g_v, self.params, laser)
         passing = np.zeros(self.shape, bool)
         passing[v[good], u[good]] = True
         return v, u, offset, _dilate_u(passing)
@@ -242,10 +290,8 @@ class SurfaceDetector:
     def _keep(self, i: int) -> FrameDetections:
         entries = {entry[0]: entry[1:] for entry in self._cand}
         v, u, offset, near_here = entries[i]
-        t = i + self.first_frame
-        if self.keep_range is not None and not self.keep_range[0] <= t < self.keep_range[1]:
-            empty = np.zeros(0, np.int64)
-            return FrameDetections(t, empty, empty, np.zeros(0, np.float32))
+        t = i
+        gone_v, gone_u = self._take_revoked()
         near = near_here[v, u]
         for neighbour in (i - 1, i + 1):
             if neighbour in entries:
@@ -254,6 +300,16 @@ class SurfaceDetector:
         v, u = v[kept], u[kept]
         depth = (t + offset[kept]).astype(np.float32)
         self._depth[v, u] = depth
+        if self.params.relit_frames > 0 and len(v):
+            frames = dict(self._med)
+            before = frames[max(i - 2, min(frames))][v, u].astype(np.float32)
+            after = frames[min(i + 2, max(frames))][v, u].astype(np.float32)
+            self._mid[v, u] = np.where(before > after, 0.5 * (before + after), np.inf)
+            self._run[v, u] = 0
+        if len(gone_v):     # withdrawn points first (depth NaN), then the new ones
+            v = np.concatenate([gone_v, v])
+            u = np.concatenate([gone_u, u])
+            depth = np.concatenate([np.full(len(gone_v), np.nan, np.float32), depth])
         return FrameDetections(t, v, u, depth)
 
     # -- public ----------------------------------------------------------------------------
@@ -275,6 +331,28 @@ class SurfaceDetector:
         median = self._median.push(frame)
         return [] if median is None else self._on_median(k - 1, median)
 
+    def push_filtered(self, frame: np.ndarray) -> list[FrameDetections]:
+        """Add the next frame already 3×3×3-median filtered (by the caller, e.g. dask blocks).
+
+        Only for a detector whose parameters ask for the median; frames go through the same
+        gradient and candidate stages as `push`, one frame earlier.
+        """
+        if self._finished:
+            raise DetectionError("the detector is finished; make a new one for another sweep")
+        if self._median is None:
+            raise DetectionError("push_filtered needs params.median on; use push")
+        frame = np.asarray(frame)
+        if frame.shape != self.shape or frame.dtype != self.dtype:
+            raise DetectionError(f"filtered frame {self.frames_in} is {frame.shape} "
+                                 f"{frame.dtype}, expected {self.shape} {self.dtype}")
+        if self._median.frames_in:
+            raise DetectionError("a detector takes either raw frames (push) or filtered "
+                                 "ones (push_filtered), not both")
+        self._prefiltered = True
+        k = self.frames_in
+        self.frames_in += 1
+        return self._on_median(k, frame)
+
     def finish(self) -> tuple[list[FrameDetections], DetectionResult]:
         """Flush the last frames and apply the depth-map filters."""
         out = self._flush()
@@ -291,7 +369,7 @@ class SurfaceDetector:
         out: list[FrameDetections] = []
         total = self.frames_in
         if self._median is not None:
-            last = self._median.finish()
+            last = None if self._prefiltered else self._median.finish()
             self._median.close()
             if last is not None:
                 out += self._on_median(total - 1, last)
@@ -325,9 +403,21 @@ def finish_depth(depth_raw: np.ndarray, params: DetectionParams, frames: int) ->
         # An edge with g_u < 0 along l⃗ means t_s decreases along l⃗: traverse against it.
         depth = enforce_monotonic(depth, direction=-1.0 if params.laser_unit[0] >= 0 else 1.0)
     depth = remove_small_segments(depth, params.n_min, mode=params.segment_mode,
-                                  max_jump=params.max_jump).astype(np.float32)
+                                  max_jump=params.max_jump)
+    depth = trim_edges(depth, params.edge_trim, max_jump=params.max_jump).astype(np.float32)
     return DetectionResult(depth=depth, depth_raw=depth_raw.astype(np.float32, copy=True),
                            frames=frames)
+
+
+def check_laser_field(field_: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """Validate a per-pixel laser direction field ``(V, U, 2)`` for frames of ``shape``."""
+    if field_ is None:
+        return None
+    field_ = np.asarray(field_, np.float32)
+    if field_.shape != (*shape, 2):
+        raise DetectionError(f"the laser direction field is {field_.shape[:2]} px, the frames "
+                             f"are {tuple(shape)} px (a calibration of another resolution?)")
+    return field_
 
 
 def check_stack(stack: np.ndarray) -> np.ndarray:
@@ -343,7 +433,8 @@ def check_stack(stack: np.ndarray) -> np.ndarray:
 
 
 def detect_surface(stack: np.ndarray, params: DetectionParams | None = None, *,
-                   workers: int | None = None) -> DetectionResult:
+                   workers: int | None = None,
+                   laser_field: np.ndarray | None = None) -> DetectionResult:
     """Detect the first surface in a space-time stack (seed §3.5.2).
 
     Parameters
@@ -355,6 +446,8 @@ def detect_surface(stack: np.ndarray, params: DetectionParams | None = None, *,
         Detection parameters (default `DetectionParams()`).
     workers
         Threads for the median.
+    laser_field
+        Per-pixel laser directions (`SurfaceDetector`).
 
     Returns
     -------
@@ -362,7 +455,8 @@ def detect_surface(stack: np.ndarray, params: DetectionParams | None = None, *,
     """
     stack = check_stack(stack)
     params = params or DetectionParams()
-    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params, workers=workers)
+    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params, workers=workers,
+                               laser_field=laser_field)
     try:
         for t in range(stack.shape[0]):
             detector.push(np.asarray(stack[t]))

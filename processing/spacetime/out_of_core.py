@@ -6,10 +6,9 @@ the frames a … b − 1 as an array: a numpy array, a ``zarr.Array`` (a session
 
 * `detect_surface_chunked` streams the frames through one `SurfaceDetector`, reading
   ``chunk_frames`` at a time: memory is a few frames plus one chunk, whatever T is.
-* `detect_surface_dask` splits the sweep into blocks of ``block_frames``; each block is read
-  with `LAG` frames of overlap on both sides (dask.array slices of the store) and detected on
-  its own; the first surface per pixel is the first block's hit. Results equal the chunked
-  ones exactly (see `SurfaceDetector`'s ``keep_range``).
+* `detect_surface_dask` median-filters blocks of ``block_frames`` in parallel (dask.array
+  slices of the store, one frame of overlap) and feeds the filtered frames in order through
+  one `SurfaceDetector`. Results equal the chunked ones exactly.
 """
 from __future__ import annotations
 
@@ -18,8 +17,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from processing.spacetime.detection import (LAG, DetectionResult, SurfaceDetector,
-                                            check_stack, finish_depth)
+from processing.spacetime.detection import DetectionResult, SurfaceDetector, check_stack
+from processing.spacetime.median import median_filter_3x3x3
 from processing.spacetime.params import DetectionError, DetectionParams
 
 log = logging.getLogger(__name__)
@@ -51,8 +50,8 @@ class IndexedFrames:
 
 def detect_surface_chunked(source, params: DetectionParams | None = None, *,
                            chunk_frames: int = 16, workers: int | None = None,
-                           progress: Callable[[int, int], None] | None = None
-                           ) -> DetectionResult:
+                           progress: Callable[[int, int], None] | None = None,
+                           laser_field: np.ndarray | None = None) -> DetectionResult:
     """Detect the first surface, reading ``chunk_frames`` frames of ``source`` at a time.
 
     Parameters
@@ -67,13 +66,16 @@ def detect_surface_chunked(source, params: DetectionParams | None = None, *,
         Threads of the median filter.
     progress
         Called with (frames done, total) after each chunk.
+    laser_field
+        Per-pixel laser directions (`SurfaceDetector`).
     """
     check_stack(source)
     if chunk_frames < 1:
         raise DetectionError(f"chunk_frames must be ≥ 1, got {chunk_frames}")
     params = params or DetectionParams()
     total = source.shape[0]
-    detector = SurfaceDetector(source.shape[1:], source.dtype, params, workers=workers)
+    detector = SurfaceDetector(source.shape[1:], source.dtype, params, workers=workers,
+                               laser_field=laser_field)
     try:
         for start in range(0, total, chunk_frames):
             for frame in np.asarray(source[start:min(start + chunk_frames, total)]):
@@ -86,55 +88,56 @@ def detect_surface_chunked(source, params: DetectionParams | None = None, *,
     return result
 
 
-def _detect_block(frames: np.ndarray, first: int, keep: tuple[int, int],
-                  params: DetectionParams, workers: int) -> np.ndarray:
-    detector = SurfaceDetector(frames.shape[1:], frames.dtype, params, workers=workers,
-                               first_frame=first, keep_range=keep)
-    try:
-        for frame in frames:
-            detector.push(frame)
-        return detector.finish_raw()
-    finally:
-        detector.close()
+def _median_block(frames: np.ndarray, trim_front: int, trim_back: int,
+                  median: bool) -> np.ndarray:
+    """The 3×3×3 median of a block read with one frame of overlap, overlap trimmed."""
+    frames = np.asarray(frames)
+    if median:
+        frames = median_filter_3x3x3(frames, workers=1)
+    return frames[trim_front:len(frames) - trim_back]
 
 
 def block_ranges(total: int, block_frames: int) -> list[tuple[int, int, int, int]]:
-    """(read_start, read_stop, keep_start, keep_stop) of each block of a T-frame sweep."""
+    """(read_start, read_stop, keep_start, keep_stop) of each block of a T-frame sweep.
+
+    Each block is read with one frame of overlap on both sides (inside the sweep): the
+    3×3×3 median of its kept frames then equals the whole sweep's.
+    """
     if block_frames < 1:
         raise DetectionError(f"block_frames must be ≥ 1, got {block_frames}")
     blocks = []
     for start in range(0, total, block_frames):
         stop = min(start + block_frames, total)
-        blocks.append((max(0, start - LAG), min(total, stop + LAG), start, stop))
+        blocks.append((max(0, start - 1), min(total, stop + 1), start, stop))
     return blocks
-
-
-def combine_first_hits(depths: Sequence[np.ndarray]) -> np.ndarray:
-    """Per pixel the first non-NaN value of ``depths`` (blocks in sweep order)."""
-    out = np.array(depths[0], dtype=np.float32, copy=True)
-    for depth in depths[1:]:
-        missing = np.isnan(out)
-        out[missing] = depth[missing]
-    return out
 
 
 def detect_surface_dask(source, params: DetectionParams | None = None, *,
                         block_frames: int = 64, workers: int | None = None,
-                        scheduler: str = "threads") -> DetectionResult:
-    """Detect the first surface with dask: blocks of the sweep in parallel.
+                        scheduler: str = "threads",
+                        laser_field: np.ndarray | None = None) -> DetectionResult:
+    """Detect the first surface with dask: the sweep's median filter in parallel blocks.
+
+    The 3×3×3 median (the expensive stage) runs on blocks of ``block_frames`` frames in
+    parallel, ``workers`` blocks at a time (bounded memory); the filtered frames then go, in
+    sweep order, through one `SurfaceDetector` (`SurfaceDetector.push_filtered`), whose
+    per-pixel state (kept edges, relight watch) spans the whole sweep. The result equals
+    `detect_surface` exactly.
 
     Parameters
     ----------
     source
         A frame source; a ``zarr.Array`` becomes a ``dask.array`` directly.
     block_frames
-        Frames per block (each block reads 2 · `LAG` more).
+        Frames per block (each block reads 2 more).
     workers
         Parallel blocks (default: the CPUs available); each block's median runs on one
         thread.
     scheduler
         A dask scheduler name ("threads", "synchronous", "processes") — or, with
         ``distributed`` installed and a ``Client`` active, that client is used.
+    laser_field
+        Per-pixel laser directions (`SurfaceDetector`).
     """
     import dask
     import dask.array as da
@@ -144,19 +147,32 @@ def detect_surface_dask(source, params: DetectionParams | None = None, *,
     check_stack(source)
     params = params or DetectionParams()
     total = source.shape[0]
-    workers = default_workers() if workers is None else int(workers)
+    workers = default_workers() if workers is None else max(1, int(workers))
     try:
         array = da.from_zarr(source) if _is_zarr(source) else None
     except Exception:  # an exotic store dask cannot wrap: fall back to delayed reads
         array = None
-    tasks = []
-    for read_start, read_stop, keep_start, keep_stop in block_ranges(total, block_frames):
-        frames = (array[read_start:read_stop] if array is not None
-                  else dask.delayed(_read, pure=False)(source, read_start, read_stop))
-        tasks.append(dask.delayed(_detect_block)(frames, read_start, (keep_start, keep_stop),
-                                                 params, 1))
-    depths = dask.compute(*tasks, scheduler=scheduler, num_workers=workers)
-    return finish_depth(combine_first_hits(depths), params, total)
+    blocks = block_ranges(total, block_frames)
+    detector = SurfaceDetector(source.shape[1:], source.dtype, params, workers=1,
+                               laser_field=laser_field)
+    try:
+        for first in range(0, len(blocks), workers):
+            tasks = []
+            for read_start, read_stop, keep_start, keep_stop in blocks[first:first + workers]:
+                frames = (array[read_start:read_stop] if array is not None
+                          else dask.delayed(_read, pure=False)(source, read_start, read_stop))
+                tasks.append(dask.delayed(_median_block)(frames, keep_start - read_start,
+                                                         read_stop - keep_stop, params.median))
+            for filtered in dask.compute(*tasks, scheduler=scheduler, num_workers=workers):
+                for frame in filtered:
+                    if params.median:
+                        detector.push_filtered(frame)
+                    else:
+                        detector.push(frame)
+        _, result = detector.finish()
+    finally:
+        detector.close()
+    return result
 
 
 def _read(source, start: int, stop: int) -> np.ndarray:

@@ -43,6 +43,15 @@ class DetectionParams:
     max_jump
         Neighbouring depth values further apart than this (frames) belong to different
         segments, and the mesh breaks there.
+    edge_trim
+        Remove this many outer pixel rings of every segment (silhouettes and occlusion
+        boundaries, where a pixel sees two surfaces at once); 0 keeps them.
+    relit_frames
+        Withdraw a kept point when its pixel lights up again (above halfway between the
+        levels before and after its edge) for this many consecutive frames: behind an opaque
+        surface the sheet never lights the pixel's ray again, so such an edge was a shadow
+        boundary or a caustic seen past the object. The pixel's later edges then count.
+        0 turns it off (transparent objects relight pixels behind their surface).
     """
 
     theta_t: float = -50.0
@@ -55,6 +64,8 @@ class DetectionParams:
     n_min: int = 50
     segment_mode: str = "discard"
     max_jump: float = 2.0
+    relit_frames: int = 3
+    edge_trim: int = 1
 
     def __post_init__(self) -> None:
         for name in ("theta_t", "theta_u", "theta_alpha_deg", "blur_sigma", "max_jump"):
@@ -77,6 +88,14 @@ class DetectionParams:
         object.__setattr__(self, "laser_direction", (float(direction[0]), float(direction[1])))
         if isinstance(self.n_min, bool) or not isinstance(self.n_min, int) or self.n_min < 0:
             raise DetectionError(f"parameter n_min must be an integer ≥ 0, got {self.n_min!r}")
+        if isinstance(self.relit_frames, bool) or not isinstance(self.relit_frames, int) \
+                or not 0 <= self.relit_frames <= 255:
+            raise DetectionError(f"parameter relit_frames must be an integer within 0 … 255, "
+                                 f"got {self.relit_frames!r}")
+        if isinstance(self.edge_trim, bool) or not isinstance(self.edge_trim, int) \
+                or not 0 <= self.edge_trim <= 16:
+            raise DetectionError(f"parameter edge_trim must be an integer within 0 … 16, "
+                                 f"got {self.edge_trim!r}")
         if self.segment_mode not in SEGMENT_MODES:
             raise DetectionError(f"parameter segment_mode must be one of {SEGMENT_MODES}, "
                                  f"got {self.segment_mode!r}")

@@ -91,6 +91,31 @@ def remove_small_segments(depth: np.ndarray, n_min: int, *, mode: str = "discard
     return out
 
 
+def trim_edges(depth: np.ndarray, pixels: int, *, max_jump: float = 2.0) -> np.ndarray:
+    """Remove the outer ``pixels`` rings of every segment: pixels next to a pixel without a
+    surface point or across a depth jump larger than ``max_jump`` (then their neighbours,
+    and so on).
+
+    A pixel on a silhouette or an occlusion boundary sees two surfaces at once (and the 3×3×3
+    median mixes them), so its edge time lies between theirs; the mesh breaks there anyway.
+    """
+    depth = _check_depth(depth)
+    if isinstance(pixels, bool) or int(pixels) != pixels or pixels < 0:
+        raise DetectionError(f"pixels must be an integer ≥ 0, got {pixels!r}")
+    out = depth.copy()
+    for _ in range(int(pixels)):
+        valid = np.isfinite(out)
+        edge = ~valid.copy()
+        padded = np.pad(out, 1, mode="edge")        # the frame border is no silhouette
+        centre = padded[1:-1, 1:-1]
+        with np.errstate(invalid="ignore"):
+            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                other = padded[1 + dv:padded.shape[0] - 1 + dv, 1 + du:padded.shape[1] - 1 + du]
+                edge |= ~(np.abs(centre - other) <= max_jump)     # NaN neighbour or a jump
+        out[valid & edge] = np.nan
+    return out
+
+
 def enforce_monotonic(depth: np.ndarray, *, direction: float = 1.0) -> np.ndarray:
     """Keep, per scanline, only surface points whose t strictly increases along u.
 

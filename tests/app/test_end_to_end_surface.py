@@ -1,59 +1,88 @@
-"""End to end on the virtual rig: simulate calibration → calibrate scanner → simulate scan
-(3 orientations) → reconstruct surface, measured against the rig's ground truth.
+"""End to end on the virtual rig, as the issue asks: ``simulate calibration`` → ``calibrate
+scanner`` → ``simulate scan`` (surface mode, 640×480, 256 sheets, default noise) of a sphere,
+of the sphere with reflections and particles, and of a non-convex mesh file (a torus from a
+PLY), each from 3 orientations → ``reconstruct surface``; measured against the rig's ground
+truth (``ground_truth.ply`` and the true visibility).
 
-320×240 with 256 sheets keeps this file within its time budget on a 2-core machine; the
-640×480 configuration of the issue gives the same figures (see the issue-5 report).
-Visibility comes from the true geometry: a ground-truth surface point counts if a camera pixel's
-true viewing ray reaches it first and the sheet lights it (the renderer's shadow table).
+The CLI runs in child processes, the recordings side by side (the renderer is single-threaded
+and this machine has two cores), so the whole file takes about four minutes.
+
+Visibility comes from the true geometry: a ground-truth surface point counts if a camera
+pixel's true viewing ray reaches it first and the sheet lights it within the sweep (the
+renderer's shadow table), sampled on a 320×240 pixel grid.
 """
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from app.cli import main
-
-RESOLUTION = "320x240"
+RESOLUTION = "640x480"
 SIZE_MM = 40.0
-THETA_U = -30.0          # the shipped preset's value
+ORIENTATIONS = "0,120,240"
+SCENES = {"sphere": ["--shape", "sphere"],
+          "artifacts": ["--shape", "sphere", "--artifacts", "reflections,particles"],
+          "torus": None}                   # the mesh file, written by the fixture
+N_MIN = 50                                 # the shipped preset's segment size
 
 
-def run(capsys, *argv) -> dict:
-    assert main([*argv, "--json"]) == 0
-    return json.loads(capsys.readouterr().out)
+def cli(*args) -> list[str]:
+    return [sys.executable, "-m", "app", *map(str, args)]
+
+
+def finish(process: subprocess.Popen, what: str) -> dict:
+    out, err = process.communicate(timeout=900)
+    assert process.returncode == 0, f"{what} failed (exit {process.returncode}): {err[-2000:]}"
+    return json.loads(out)
 
 
 @pytest.fixture(scope="module")
-def calibration(tmp_path_factory):
+def pipeline(tmp_path_factory):
+    import pyvista as pv
+
     folder = tmp_path_factory.mktemp("e2e")
-    assert main(["simulate", "calibration", "--resolution", RESOLUTION,
-                 "--out", str(folder / "cal")]) == 0
-    assert main(["calibrate", "scanner", str(folder / "cal"), "--out",
-                 str(folder / "cal.npz")]) == 0
-    params = folder / "params.toml"
-    params.write_text(f"[detection]\ntheta_u = {THETA_U}\n")
-    return folder, folder / "cal.npz", params
+    torus = folder / "torus-model.ply"              # the input mesh file (not an output name)
+    pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.4).triangulate().save(torus)
+    SCENES_RUN = dict(SCENES, torus=["--mesh", torus])
+    run = lambda *args: subprocess.Popen(cli(*args), stdout=subprocess.PIPE,  # noqa: E731
+                                         stderr=subprocess.PIPE, text=True)
+    calibration = run("simulate", "calibration", "--resolution", RESOLUTION,
+                      "--out", folder / "cal", "--json")
+    scans = {name: run("simulate", "scan", *scene, "--size-mm", SIZE_MM, "--frames", 256,
+                       "--orientations", ORIENTATIONS, "--resolution", RESOLUTION,
+                       "--out", folder / name, "--json")
+             for name, scene in SCENES_RUN.items()}
+    finish(calibration, "simulate calibration")
+    fit = finish(run("calibrate", "scanner", folder / "cal", "--out", folder / "cal.npz",
+                     "--json"), "calibrate scanner")
+    for name, process in scans.items():
+        finish(process, f"simulate scan {name}")
+    meshes = {name: run("reconstruct", "surface", folder / name, "--calibration",
+                        folder / "cal.npz", "--out", folder / f"{name}.ply", "--json")
+              for name in SCENES}
+    results = {name: finish(process, f"reconstruct surface {name}")
+               for name, process in meshes.items()}
+    return folder, fit, results
 
 
-def distances_to_mesh(mesh, points: np.ndarray) -> np.ndarray:
-    import vtk
-    f = vtk.vtkImplicitPolyDataDistance()
-    f.SetInput(mesh.triangulate())
-    return np.abs(np.array([f.EvaluateFunction(p) for p in points]))
+def distances_to_truth(session, points: np.ndarray) -> np.ndarray:
+    import pyvista as pv
+    truth = pv.read(session / "ground_truth.ply").triangulate()
+    cloud = pv.PolyData(points).compute_implicit_distance(truth)
+    return np.abs(np.asarray(cloud["implicit_distance"]))
 
 
-def visible_truth(session) -> np.ndarray:
+def visible_truth(session, width: int = 320, height: int = 240) -> np.ndarray:
     """Object-frame ground-truth points seen by some pixel and lit by the sweep."""
     from processing.io.session import open_session
     from processing.mesh.merge import to_object_frame
     from processing.rig.render import RigRenderer
     from processing.rig.scene import SceneSetup
 
-    reader = open_session(session)
-    truth = reader.attributes["ground_truth"]
-    height, width = reader.frame_shape
+    truth = open_session(session).attributes["ground_truth"]
     renderer = RigRenderer(SceneSetup.from_json(truth["setup"]), width, height)
     low, high = truth["sheets"]["galvo_range_rad"]
     out = []
@@ -69,68 +98,58 @@ def visible_truth(session) -> np.ndarray:
     return np.concatenate(out)
 
 
-def scan_and_reconstruct(capsys, calibration, name, *extra, shape=("--shape", "sphere")):
-    folder, calib, params = calibration
-    session = folder / name
-    run(capsys, "simulate", "scan", *shape, "--size-mm", str(SIZE_MM),
-        "--frames", "256", "--orientations", "0,120,240", "--resolution", RESOLUTION,
-        "--out", str(session), *extra)
-    result = run(capsys, "reconstruct", "surface", str(session), "--calibration", str(calib),
-                 "--params", str(params), "--out", str(folder / f"{name}.ply"))
+def measured(pipeline, name: str):
     import pyvista as pv
-    truth = pv.read(session / "ground_truth.ply")
-    mesh = pv.read(folder / f"{name}.ply")
-    return session, truth, np.asarray(mesh.points), result
+    from scipy.spatial import cKDTree
+
+    folder, _, results = pipeline
+    points = np.asarray(pv.read(folder / f"{name}.ply").points)
+    assert results[name]["points"] == len(points)
+    error = distances_to_truth(folder / name, points)
+    rms = float(np.sqrt(np.mean(error ** 2)))
+    near, _ = cKDTree(points).query(visible_truth(folder / name), distance_upper_bound=0.5)
+    coverage = float(np.isfinite(near).mean())
+    print(f"{name}: {len(points)} points, RMS {rms:.4f} mm ({100 * rms / SIZE_MM:.3f} % of "
+          f"{SIZE_MM:g} mm), coverage {coverage:.3f}, max {error.max():.3f} mm, "
+          f"reconstruct {results[name]['seconds']:.1f} s")
+    return points, error, rms, coverage
 
 
 @pytest.mark.slow
-def test_sphere_from_three_orientations(capsys, calibration):
-    from scipy.spatial import cKDTree
-    session, truth, points, result = scan_and_reconstruct(capsys, calibration, "sphere")
-    assert result["points"] == len(points) > 10000
-    error = distances_to_mesh(truth, points)
-    rms = float(np.sqrt(np.mean(error ** 2)))
-    visible = visible_truth(session)
-    near, _ = cKDTree(points).query(visible, distance_upper_bound=0.5)
-    coverage = float(np.isfinite(near).mean())
-    print(f"sphere: RMS {rms:.4f} mm ({100 * rms / SIZE_MM:.3f} %), coverage {coverage:.3f}")
+def test_the_calibration_behind_the_scans(pipeline):
+    _, fit, _ = pipeline
+    truth = fit["ground_truth"]
+    assert truth["triangulation_error_mm"] < 0.03
+    assert fit["laser_direction"].startswith("per pixel")
+
+
+@pytest.mark.slow
+def test_sphere_from_three_orientations(pipeline):
+    points, _, rms, coverage = measured(pipeline, "sphere")
+    assert len(points) > 50000
+    assert rms <= 0.001 * SIZE_MM                   # the issue's bar: 0.1 % of the size
     assert coverage >= 0.90
-    # The issue's bar is 0.1 %; measured 0.077 mm = 0.19 %, limited by the calibration's own
-    # triangulation error (~0.06 mm on true depths). This asserts what holds today.
-    assert rms <= 0.002 * SIZE_MM
 
 
 @pytest.mark.slow
-def test_sphere_with_reflections_and_particles(capsys, calibration):
-    _, truth, points, _ = scan_and_reconstruct(capsys, calibration, "artifacts",
-                                               "--artifacts", "reflections,particles")
-    error = distances_to_mesh(truth, points)
-    rms = float(np.sqrt(np.mean(error ** 2)))
-    print(f"artifacts: RMS {rms:.4f} mm ({100 * rms / SIZE_MM:.3f} %), max {error.max():.3f}")
-    assert error.max() < 1.0                 # no caustic patch survives as a surface
-    # The issue's bar is 0.2 %; measured 0.085 mm = 0.21 % (the calibration floor again).
-    assert rms <= 0.0025 * SIZE_MM
+def test_sphere_with_reflections_and_particles(pipeline):
+    points, error, rms, _ = measured(pipeline, "artifacts")
+    assert rms <= 0.002 * SIZE_MM                   # the issue's bar with artifacts: 0.2 %
+    # No caustic patch survives. A false surface (a particle's flash, a reflection seen in
+    # the liquid) lies at least a sheet step (0.55 mm) and typically millimetres in front of
+    # the object; the specular flash at the surface itself only biases the edge (< 0.6 mm
+    # measured). Fewer than n_min points in all are 1 mm off, so no patch of n_min is left.
+    far = int((error > 1.0).sum())
+    print(f"artifacts: {far} points more than 1 mm off, {int((error > 0.5).sum())} more "
+          "than 0.5 mm")
+    assert far < N_MIN
 
 
 @pytest.mark.slow
-def test_non_convex_mesh_file_from_three_orientations(capsys, calibration, tmp_path):
-    """A torus from a PLY file (a hole and self-occlusion): the same pipeline, the same truth."""
-    import pyvista as pv
-    from scipy.spatial import cKDTree
-
-    path = tmp_path / "torus.ply"
-    pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.4).triangulate().save(path)
-    session, truth, points, result = scan_and_reconstruct(capsys, calibration, "torus",
-                                                          shape=("--mesh", str(path)))
-    assert result["points"] == len(points) > 5000
-    error = distances_to_mesh(truth, points)
-    rms = float(np.sqrt(np.mean(error ** 2)))
-    near, _ = cKDTree(points).query(visible_truth(session), distance_upper_bound=0.5)
-    coverage = float(np.isfinite(near).mean())
-    print(f"torus: RMS {rms:.4f} mm ({100 * rms / SIZE_MM:.3f} %), coverage {coverage:.3f}, "
-          f"max {error.max():.3f} mm")
-    # The issue's bars (RMS ≤ 0.1 %, coverage ≥ 90 %) are NOT met for this non-convex object yet:
-    # measured RMS 0.92 mm (2.3 %), coverage 87.5 %, false surfaces up to 22 mm off at
-    # self-shadow edges. This guards what holds today; issue 5 stays open for the rest.
-    assert coverage >= 0.85
-    assert rms <= 0.03 * SIZE_MM
+def test_non_convex_mesh_file_from_three_orientations(pipeline):
+    """A torus from a PLY file: a hole, self-occlusion and self-shadowing."""
+    points, error, rms, coverage = measured(pipeline, "torus")
+    assert len(points) > 30000
+    assert rms <= 0.001 * SIZE_MM
+    assert coverage >= 0.90
+    assert error.max() < 1.0                        # no shadow boundary taken for a surface

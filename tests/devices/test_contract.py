@@ -86,6 +86,19 @@ def raw_folder_connection(tmp_path: Path) -> Connection:
                       feed=dng_feeder(folder))
 
 
+def replay_connection(tmp_path: Path) -> Connection:
+    """A recorded 20-frame session, replayed in a loop at 50 frames/s."""
+    from processing.io.session import SessionWriter
+    writer = SessionWriter.create(tmp_path / "replay", profile={}, plan={"name": "count"},
+                                  capacity=20)
+    for index in range(20):
+        writer.append_frame(np.full((48, 64), 100 + index, np.uint16), step_index=index,
+                            metadata={})
+    writer.finish(20)
+    writer.close()
+    return Connection(str(tmp_path / "replay"), {"fps": 50.0, "loop": True})
+
+
 def sounddevice_connection(tmp_path: Path) -> Connection:
     """The default output; marked unavailable when this machine has no output device."""
     import sounddevice
@@ -109,6 +122,7 @@ CONNECTIONS: dict[str, Callable[[Path], Connection]] = {
     "opencv-camera": lambda tmp: Connection(str(video_file(tmp)), {"fps": 25},
                                             exposure_settable=False),
     "raw-folder-camera": raw_folder_connection,
+    "replay-camera": replay_connection,
     "sounddevice-audio": sounddevice_connection,
     "sim-spot-camera": lambda tmp: Connection("sim://contract", {"width": 64, "height": 48,
                                                                  "exposure_s": 0.05}),
@@ -127,6 +141,7 @@ UNREACHABLE: dict[str, Callable[[Path], tuple[str, dict[str, Any]]]] = {
     "varispec-lctf": lambda tmp: (MISSING_PORT, {}),
     "opencv-camera": lambda tmp: (str(tmp / "no-camera.avi"), {}),
     "raw-folder-camera": lambda tmp: (str(tmp / "no-such-folder"), {}),
+    "replay-camera": lambda tmp: (str(tmp / "no-such-session"), {}),
     "sounddevice-audio": lambda tmp: ("no-such-sound-card-LTS", {}),
     "sim-spot-camera": lambda tmp: ("nosim://rig", {}),
 }

@@ -124,7 +124,11 @@ def test_an_opened_session_is_scrubbed_and_redetected_with_new_parameters(qtbot,
     assert np.median(error) < 0.1 and np.percentile(error, 95) < 0.3
     tab.t_slider.setValue(10)
     assert tab.current_t() == 10
-    np.testing.assert_array_equal(tab.views.frame_item.image, tab._stack.data[10])
+    np.testing.assert_array_equal(tab.views.shown_frame, tab._stack.data[10])
+    shown = tab.views.frame_item.image            # drawn as 8 bits: 0 … white level → 0 … 255
+    white = tab.views._white
+    expected = np.clip(np.rint(tab._stack.data[10] * (255.0 / white)), 0, 255)
+    assert shown.dtype == np.uint8 and np.abs(shown - expected).max() <= 1
     # points drawn on the frame are those whose depth is within half a frame of t = 10
     near = finite & (np.abs(np.where(finite, tab._depth, -9) - 10) <= 0.5)
     assert len(tab.views.frame_points.data) == near.sum()
@@ -208,3 +212,20 @@ def test_the_3d_view_shows_the_triangulated_points(qtbot, tab, tmp_path):
     assert len(tab._points3d) == np.isfinite(tab._depth).sum()
     assert tab.view3d.renderer.actors
     assert "triangulated points" in tab.view3d_label.text()
+
+
+def test_during_a_sweep_the_display_slows_to_its_budget_of_the_gui_thread(tab):
+    from widgets.spacetime.live_view import DISPLAY_BUDGET, DISPLAY_INTERVAL_MS, MAX_INTERVAL_MS
+    tab._plan = object()                       # as while a sweep records
+    try:
+        for _ in range(20):
+            tab._pace_display(0.030)           # 30 ms to draw the views
+        expected = 1000 * 0.030 / DISPLAY_BUDGET
+        assert abs(tab.refresh_timer.interval() - expected) < 5
+        for _ in range(20):
+            tab._pace_display(1.0)
+        assert tab.refresh_timer.interval() == MAX_INTERVAL_MS
+    finally:
+        tab._plan = None
+    tab._pace_display(0.030)                   # browsing a finished session: normal rate
+    assert tab.refresh_timer.interval() == DISPLAY_INTERVAL_MS

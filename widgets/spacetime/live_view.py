@@ -13,6 +13,11 @@ from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
 
 DISPLAY_INTERVAL_MS = 40          # 25 Hz
+#: While a sweep records, the views may use at most this fraction of the GUI thread (their
+#: Python work and painting); the refresh interval grows to keep within it, so acquisition
+#: and the live detector keep the CPU they need.
+DISPLAY_BUDGET = 0.3
+MAX_INTERVAL_MS = 500
 
 
 class FrameSource(Protocol):

@@ -32,6 +32,20 @@ class DetectionParamsPanel(QGroupBox):
         self.median.setChecked(b.median)
         self.monotonic = QCheckBox("monotonic scanlines (transparent objects)")
         self.monotonic.setChecked(b.monotonic)
+        self.relit = QSpinBox()
+        self.relit.setRange(0, 255)
+        self.relit.setValue(b.relit_frames)
+        self.relit.setSpecialValueText("off")
+        self.relit.setSuffix(" frames")
+        self.relit.setToolTip("withdraw an edge when its pixel lights up again for this many "
+                              "frames (a shadow boundary seen past the object); off for "
+                              "transparent objects")
+        self.edge_trim = QSpinBox()
+        self.edge_trim.setRange(0, 16)
+        self.edge_trim.setValue(b.edge_trim)
+        self.edge_trim.setSuffix(" px")
+        self.edge_trim.setToolTip("remove the outer pixel rings of every segment (silhouettes "
+                                  "and occlusion boundaries)")
         self.segment_mode = QComboBox()
         self.segment_mode.addItems(list(SEGMENT_MODES))
         self.segment_mode.setCurrentText(b.segment_mode)
@@ -42,6 +56,8 @@ class DetectionParamsPanel(QGroupBox):
         form.addRow("Blur σ:", self.blur)
         form.addRow("n_min:", self.n_min)
         form.addRow("Small segments:", self.segment_mode)
+        form.addRow("Relit edges:", self.relit)
+        form.addRow("Edge trim:", self.edge_trim)
         form.addRow(self.median)
         form.addRow(self.monotonic)
         self._timer = QTimer(self)
@@ -49,7 +65,8 @@ class DetectionParamsPanel(QGroupBox):
         self._timer.setInterval(DEBOUNCE_MS)
         self._timer.timeout.connect(lambda: self.params_changed.emit(self.params()))
         restart = lambda *_: self._timer.start()      # noqa: E731 (the value is no interval)
-        for spin in (self.theta_t, self.theta_u, self.theta_alpha, self.blur, self.n_min):
+        for spin in (self.theta_t, self.theta_u, self.theta_alpha, self.blur, self.n_min,
+                     self.relit, self.edge_trim):
             spin.valueChanged.connect(restart)
         for box in (self.median, self.monotonic):
             box.toggled.connect(restart)
@@ -70,7 +87,8 @@ class DetectionParamsPanel(QGroupBox):
             theta_t=self.theta_t.value(), theta_u=self.theta_u.value(),
             theta_alpha_deg=self.theta_alpha.value(), blur_sigma=self.blur.value(),
             n_min=self.n_min.value(), median=self.median.isChecked(),
-            monotonic=self.monotonic.isChecked(), segment_mode=self.segment_mode.currentText())
+            monotonic=self.monotonic.isChecked(), segment_mode=self.segment_mode.currentText(),
+            relit_frames=self.relit.value(), edge_trim=self.edge_trim.value())
 
     def save_settings(self, settings: QSettings) -> None:
         for key, value in self.params().to_dict().items():
@@ -90,6 +108,8 @@ class DetectionParamsPanel(QGroupBox):
         self.theta_alpha.setValue(number("theta_alpha_deg", b.theta_alpha_deg))
         self.blur.setValue(number("blur_sigma", b.blur_sigma))
         self.n_min.setValue(int(number("n_min", b.n_min)))
+        self.relit.setValue(int(number("relit_frames", b.relit_frames)))
+        self.edge_trim.setValue(int(number("edge_trim", b.edge_trim)))
         self.median.setChecked(flag("median", b.median))
         self.monotonic.setChecked(flag("monotonic", b.monotonic))
         mode = settings.value("detection/segment_mode", b.segment_mode)

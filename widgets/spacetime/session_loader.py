@@ -3,6 +3,8 @@
 triangulating a depth map to world points."""
 from __future__ import annotations
 
+import threading
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +33,8 @@ class LoadedSweep:
 def load_sweep(folder, orientation: int, params: DetectionParams, *,
                check: Callable[[], None] = lambda: None,
                progress: Callable[[float, str], None] | None = None,
-               on_stack: Callable[[SpaceTimeStack], None] | None = None) -> LoadedSweep:
+               on_stack: Callable[[SpaceTimeStack], None] | None = None,
+               laser_field: np.ndarray | None = None) -> LoadedSweep:
     """Read orientation ``orientation`` of a sweep session into a new stack, detecting as it goes.
 
     ``check()`` runs between chunks and may raise to stop. ``on_stack`` gets the stack as soon as it is allocated (the display can show it filling).
@@ -65,7 +68,10 @@ def load_sweep(folder, orientation: int, params: DetectionParams, *,
     chosen = orientations[orientation]
     frames = zarr.open_array(Path(reader.path) / FRAMES_NAME, mode="r")
     numbers = chosen.frames
-    stack = SpaceTimeStack(len(numbers), reader.frame_shape, frames.dtype, params)
+    if laser_field is not None and tuple(laser_field.shape[:2]) != tuple(reader.frame_shape):
+        laser_field = None          # a calibration of another camera: the constant applies
+    stack = SpaceTimeStack(len(numbers), reader.frame_shape, frames.dtype, params,
+                           laser_field=laser_field)
     if on_stack is not None:
         on_stack(stack)
     try:
@@ -107,16 +113,27 @@ def check_calibration(path, shape: tuple[int, int] | None) -> str | None:
     return None
 
 
+def calibration_laser_field(path, shape: tuple[int, int] | None) -> np.ndarray | None:
+    """The calibration's per-pixel laser directions if it is usable for frames of ``shape``."""
+    from processing.calibration.calibration_file import load_calibration
+
+    if not path or check_calibration(path, shape) is not None:
+        return None
+    return _cached_calibration(str(path), load_calibration).laser_direction
+
+
 _CACHE: dict[str, tuple[float, object]] = {}
+_CACHE_LOCK = threading.Lock()       # the GUI thread and sweep/loader threads read it
 
 
 def _cached_calibration(path: str, loader):
     mtime = Path(path).stat().st_mtime
-    cached = _CACHE.get(path)
-    if cached is None or cached[0] != mtime:
-        _CACHE.clear()
-        _CACHE[path] = (mtime, loader(path))
-    return _CACHE[path][1]
+    with _CACHE_LOCK:
+        cached = _CACHE.get(path)
+        if cached is None or cached[0] != mtime:
+            _CACHE.clear()
+            _CACHE[path] = (mtime, loader(path))
+        return _CACHE[path][1]
 
 
 def triangulate_depth(path, depth: np.ndarray, sheets: np.ndarray,

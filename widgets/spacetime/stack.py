@@ -41,16 +41,19 @@ class SpaceTimeStack:
         Integer dtype of the frames.
     params
         Detection parameters of the live detector (None: no live detection).
+    laser_field
+        Per-pixel laser directions of the calibration (None: ``params.laser_direction``).
     """
 
     def __init__(self, capacity: int, shape: tuple[int, int], dtype=np.uint16,
-                 params: DetectionParams | None = None):
+                 params: DetectionParams | None = None, laser_field: np.ndarray | None = None):
         if capacity < 1:
             raise DetectionError(f"capacity must be ≥ 1 frame, got {capacity}")
         self.data = np.zeros((int(capacity), *shape), dtype=np.dtype(dtype))
         self._lock = threading.Lock()
         self._count = 0
-        self._detector = (SurfaceDetector(shape, dtype, params, workers=1)
+        self._detector = (SurfaceDetector(shape, dtype, params, workers=1,
+                                          laser_field=laser_field)
                           if params is not None else None)
         self._depth = np.full(shape, np.nan, np.float32)
         self._result: DetectionResult | None = None
@@ -120,6 +123,11 @@ class SpaceTimeStack:
             return StackSnapshot(self._count, depth, int(np.isfinite(depth).sum()), detected,
                                  self._result is not None)
 
+    def progress(self) -> tuple[int, int]:
+        """(frames in the stack, frames whose detections are final), without copying."""
+        with self._lock:
+            return self._count, (self._detector.frames_done if self._detector is not None else 0)
+
     def slice_v(self, v: int) -> np.ndarray:
         """S_v(u, t) of the frames so far: (t, u)."""
         with self._lock:
@@ -138,7 +146,7 @@ class SpaceTimeStack:
 
 
 def detect_in_stack(stack: np.ndarray, params: DetectionParams, *, check=lambda: None,
-                    progress=None) -> DetectionResult:
+                    progress=None, laser_field: np.ndarray | None = None) -> DetectionResult:
     """`detect_surface` on frames already in memory; ``check()`` runs between frames and
     may raise to stop (a task's ``raise_if_cancelled``).
 
@@ -148,7 +156,7 @@ def detect_in_stack(stack: np.ndarray, params: DetectionParams, *, check=lambda:
         Fewer than 3 frames.
     """
     stack = check_stack(stack)
-    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params)
+    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params, laser_field=laser_field)
     try:
         for t in range(stack.shape[0]):
             check()

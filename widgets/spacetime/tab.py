@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +29,12 @@ from processing.rig.shapes import BUILTIN_SHAPES
 from widgets.common.plan_task import LatestFrame, PlanTask, submit_plan
 from widgets.common.sessions import new_session_folder
 from widgets.common.workflow_tab import WorkflowTab
-from widgets.spacetime.live_view import DISPLAY_INTERVAL_MS, LiveImageView
+from widgets.spacetime.live_view import (DISPLAY_BUDGET, DISPLAY_INTERVAL_MS, MAX_INTERVAL_MS,
+                                         LiveImageView)
 from widgets.spacetime.params_panel import DetectionParamsPanel
 from widgets.spacetime.session_loader import (LoadedSweep, ViewerError, check_calibration,
-                                              load_sweep, triangulate_depth)
+                                              calibration_laser_field, load_sweep,
+                                              triangulate_depth)
 from widgets.spacetime.stack import SpaceTimeStack, detect_in_stack
 from widgets.spacetime.views import SpaceTimeViews
 
@@ -111,6 +114,7 @@ class SpaceTimeTab(WorkflowTab):
         self._points3d: np.ndarray | None = None
         self.refresh_timer = QTimer(self)
         self.refresh_timer.setInterval(DISPLAY_INTERVAL_MS)
+        self._display_cost_s = 0.0
         self.refresh_timer.timeout.connect(self.refresh)
         self.views.cursor_moved.connect(lambda *_: self.refresh(force=True))
         return body
@@ -245,6 +249,7 @@ class SpaceTimeTab(WorkflowTab):
         writer = SessionWriter.create(folder, profile=profile, plan={**spec, **extra},
                                       capacity=captures)
         params = self.params_panel.params()
+        calibration = self._calibration_path
         holder: dict[str, SpaceTimeStack] = {}
 
         def on_frame(index: int, frame) -> None:   # worker thread: every frame, in order
@@ -253,7 +258,9 @@ class SpaceTimeTab(WorkflowTab):
                 image = np.asarray(frame.image)
                 if image.ndim != 2:
                     raise ViewerError(f"frames of shape {image.shape} are not monochrome")
-                stack = SpaceTimeStack(captures, image.shape, image.dtype, params)
+                stack = SpaceTimeStack(captures, image.shape, image.dtype, params,
+                                       laser_field=calibration_laser_field(calibration,
+                                                                           image.shape))
                 holder["stack"] = stack
                 self._stack = stack                 # one assignment: the timer sees it whole
             stack.add(index, frame.image)
@@ -353,13 +360,27 @@ class SpaceTimeTab(WorkflowTab):
             self.t_slider.blockSignals(False)
         t = self.current_t()
         depth = self._depth if self._depth is not None else snapshot.depth
+        started = time.perf_counter()
         self.views.show(stack, depth, t)
+        self._pace_display(time.perf_counter() - started + self.views.graphics.paint_s)
         if t is not None:
             self.t_label.setText(f"t: {t} / {stack.capacity - 1}")
         if self._plan is not None:
             self.status_label.setText(
                 f"sweep running: {snapshot.frames} of {stack.capacity} frames, detection at "
                 f"frame {snapshot.frames_detected}, {snapshot.points} surface points so far")
+
+    def _pace_display(self, cost_s: float) -> None:
+        """During a sweep keep the views within DISPLAY_BUDGET of the GUI thread (GUI rate,
+        never camera rate); otherwise refresh at the normal rate."""
+        if self._plan is None:
+            interval = DISPLAY_INTERVAL_MS
+        else:
+            self._display_cost_s = 0.7 * self._display_cost_s + 0.3 * cost_s
+            interval = int(np.clip(1000.0 * self._display_cost_s / DISPLAY_BUDGET,
+                                   DISPLAY_INTERVAL_MS, MAX_INTERVAL_MS))
+        if interval != self.refresh_timer.interval():
+            self.refresh_timer.setInterval(interval)
 
     def _set_result(self, depth: np.ndarray, frames: int, params) -> None:
         self._depth = depth
@@ -396,10 +417,13 @@ class SpaceTimeTab(WorkflowTab):
         if self._detect_task is not None:
             self._detect_task.cancel()
         data = stack.data[:frames]
+        calibration = self._calibration_path
 
         def run(control):
+            laser = calibration_laser_field(calibration, data.shape[1:])
             return detect_in_stack(data, params, check=control.raise_if_cancelled,
-                                   progress=lambda f: control.progress(f, "detecting"))
+                                   progress=lambda f: control.progress(f, "detecting"),
+                                   laser_field=laser)
 
         def done(result, task_ref=[None]) -> None:
             if task is not self._detect_task or stack is not self._stack:
@@ -437,12 +461,15 @@ class SpaceTimeTab(WorkflowTab):
             self._load_task.cancel()
         self._reset_stack()
         params = self.params_panel.params()
+        calibration = self._calibration_path
         self.status_label.setText(f"loading {folder}…")
 
         def run(control):
+            laser = calibration_laser_field(calibration, None)
             return load_sweep(folder, orientation, params, check=control.raise_if_cancelled,
                               progress=lambda f, text: control.progress(f, text),
-                              on_stack=lambda stack: setattr(self, "_stack", stack))
+                              on_stack=lambda stack: setattr(self, "_stack", stack),
+                              laser_field=laser)
 
         def done(loaded: LoadedSweep) -> None:
             if task is not self._load_task:

@@ -7,6 +7,9 @@ Moving the scanline (v) or column (u) cursor on any view moves it on all of them
 """
 from __future__ import annotations
 
+import time
+
+import cv2
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Signal
@@ -17,10 +20,36 @@ from widgets.spacetime.stack import SpaceTimeStack, slice_gradients
 POINT_BRUSH = pg.mkBrush(255, 40, 40, 220)
 
 
+def _gray8(image: np.ndarray, white: float) -> np.ndarray:
+    """``image`` scaled so 0 … ``white`` becomes 0 … 255 (uint8, saturating; OpenCV, no GIL).
+
+    pyqtgraph draws uint8 images without its own per-pixel rescale, which at GUI rate is the
+    display's largest cost for 640 × 480 frames.
+    """
+    return cv2.convertScaleAbs(np.asarray(image), alpha=255.0 / max(float(white), 1e-9))
+
+
+def _signed8(image: np.ndarray, level: float) -> np.ndarray:
+    """Signed ``image`` with −``level`` … ``level`` mapped to 0 … 255 (uint8, saturating)."""
+    scaled = np.asarray(image, np.float32) * np.float32(127.5 / max(level, 1e-9))
+    return np.clip(scaled + np.float32(127.5), 0, 255).astype(np.uint8)
+
+
 def _subsample_level(image: np.ndarray, percentile: float = 99.5) -> float:
     sample = np.abs(np.asarray(image)[::4, ::4])
     level = float(np.percentile(sample, percentile)) if sample.size else 1.0
     return level if level > 0 else 1.0
+
+
+class _TimedGraphics(pg.GraphicsLayoutWidget):
+    """The views' canvas; remembers how long its last paint took (``paint_s``)."""
+
+    paint_s = 0.0
+
+    def paintEvent(self, event) -> None:   # noqa: N802 (Qt)
+        started = time.perf_counter()
+        super().paintEvent(event)
+        self.paint_s = time.perf_counter() - started
 
 
 class SpaceTimeViews(QWidget):
@@ -30,7 +59,7 @@ class SpaceTimeViews(QWidget):
 
     def __init__(self, parent: QWidget | None = None):
         super().__init__(parent)
-        self.graphics = pg.GraphicsLayoutWidget()
+        self.graphics = _TimedGraphics()
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.graphics)
@@ -148,16 +177,19 @@ class SpaceTimeViews(QWidget):
         if white_level is None:
             white_level = max(self._white if frames > 1 else 0.0, _subsample_level(frame))
         self._white = white_level
-        self.frame_item.setImage(frame, autoLevels=False, levels=(0.0, white_level))
+        self.shown_frame = frame
+        self.frame_item.setImage(_gray8(frame, white_level), autoLevels=False, levels=(0, 255))
         slice_v = stack.slice_v(self.v)
         slice_u = stack.slice_u(self.u)
         self.slice_image = slice_v
-        self.slice_item.setImage(slice_v, autoLevels=False, levels=(0.0, white_level))
-        self.slice_u_item.setImage(slice_u, autoLevels=False, levels=(0.0, white_level))
+        self.slice_item.setImage(_gray8(slice_v, white_level), autoLevels=False, levels=(0, 255))
+        self.slice_u_item.setImage(_gray8(slice_u, white_level), autoLevels=False,
+                                   levels=(0, 255))
         g_t, g_u = slice_gradients(slice_v)
+        self.gradient_images = (g_t, g_u)
         level = max(_subsample_level(g_t, 99.0), _subsample_level(g_u, 99.0))
-        self.gt_item.setImage(g_t, autoLevels=False, levels=(-level, level))
-        self.gu_item.setImage(g_u, autoLevels=False, levels=(-level, level))
+        self.gt_item.setImage(_signed8(g_t, level), autoLevels=False, levels=(0, 255))
+        self.gu_item.setImage(_signed8(g_u, level), autoLevels=False, levels=(0, 255))
         for line in self.t_lines:
             line.setValue(t + 0.5)
         self.shown_frames = frames

@@ -4,7 +4,7 @@ import pytest
 
 from processing.spacetime.params import DetectionError
 from processing.spacetime.segments import (enforce_monotonic, label_segments,
-                                           remove_small_segments)
+                                           remove_small_segments, trim_edges)
 
 
 def test_depth_jumps_separate_segments():
@@ -55,3 +55,19 @@ def test_bad_inputs():
         label_segments(np.zeros((3, 3), int))
     with pytest.raises(DetectionError, match="mode"):
         remove_small_segments(np.zeros((3, 3)), 4, mode="x")
+
+
+def test_edge_trim_removes_rings_at_silhouettes_and_jumps_not_at_the_frame_border():
+    depth = np.full((12, 16), 10.0, np.float32)
+    depth[:, 12:] = np.nan                          # no surface right of column 12
+    depth[3:7, 2:6] = 30.0                          # a patch 20 frames behind: a jump
+    once = trim_edges(depth, 1, max_jump=2.0)
+    assert np.isnan(once[:, 11]).all()              # the ring next to the empty region
+    assert np.isfinite(once[:, 0]).all() and np.isfinite(once[0, 7:11]).all()   # frame border
+    assert np.isnan(once[3, 2:6]).all() and np.isnan(once[2, 2:6]).all()   # both jump sides
+    assert np.isfinite(once[4:6, 3:5]).all()        # the patch's inside stays
+    twice = trim_edges(depth, 2, max_jump=2.0)
+    assert np.isnan(twice[:, 10]).all() and np.isnan(twice[4:6, 3:5]).all()
+    assert np.array_equal(trim_edges(depth, 0), depth, equal_nan=True)
+    with pytest.raises(DetectionError, match="pixels"):
+        trim_edges(depth, -1)
