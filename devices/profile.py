@@ -2,10 +2,18 @@
 
 ::
 
+    [profile]
+    name = "FIRS bench"
+    rig = "bench-rig.toml"    # optional: the scanner's nominal geometry (tank, camera, projector)
+
     [turntable]
     plugin = "grbl-turntable"
     url = "/dev/ttyUSB0"      # any pyserial URL
     steps_per_degree = 1.0    # anything else is passed to the plugin as a setting
+
+``rig`` (relative to the profile file) is a rig description as ``resources/rigs/default.toml``;
+the scanner calibration takes the projector's position from it for the per-pixel laser
+direction (a centimetre-accurate measurement is enough).
 """
 from __future__ import annotations
 
@@ -36,10 +44,18 @@ class DeviceProfile:
     name: str
     roles: dict[str, RoleConfig]
     source: str = "<memory>"
+    rig: str | None = None          # path of the scanner's rig description, if given
 
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "source": self.source,
-                "roles": {r: c.to_json() for r, c in self.roles.items()}}
+                "roles": {r: c.to_json() for r, c in self.roles.items()},
+                **({"rig": self.rig} if self.rig else {})}
+
+    def session_mapping(self) -> dict[str, Any]:
+        """The profile as sessions store it: the TOML-shaped mapping `parse_profile` reads."""
+        meta = {"name": self.name, "source": self.source, **({"rig": self.rig} if self.rig
+                                                              else {})}
+        return {"profile": meta, **{role: c.to_json() for role, c in self.roles.items()}}
 
 
 def parse_profile(data: dict[str, Any], source: str = "<memory>") -> DeviceProfile:
@@ -64,7 +80,13 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> DeviceProfi
         settings = {k: v for k, v in table.items() if k not in ("plugin", "url")}
         roles[key] = RoleConfig(key, plugin, url, settings)
     name = meta.get("name", Path(source).stem if source != "<memory>" else "profile")
-    return DeviceProfile(name=str(name), roles=roles, source=source)
+    rig = meta.get("rig")
+    if rig is not None:
+        if not isinstance(rig, str) or not rig:
+            raise ProfileError(f"{source}: [profile].rig must be a file name, got {rig!r}")
+        if not Path(rig).is_absolute() and source != "<memory>" and Path(source).exists():
+            rig = str(Path(source).resolve().parent / rig)
+    return DeviceProfile(name=str(name), roles=roles, source=source, rig=rig)
 
 
 def load_profile(path: str | Path) -> DeviceProfile:

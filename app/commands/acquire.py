@@ -127,8 +127,7 @@ def _load_profile(path: Path | None) -> DeviceProfile:
 
 def profile_mapping(profile: DeviceProfile) -> dict[str, Any]:
     """The profile as the TOML-shaped mapping `devices.profile.parse_profile` reads back."""
-    return {"profile": {"name": profile.name, "source": profile.source},
-            **{role: config.to_json() for role, config in profile.roles.items()}}
+    return profile.session_mapping()
 
 
 def connect_roles(manager: DeviceManager, roles: set[str]) -> dict[str, Any]:

@@ -112,12 +112,12 @@ def projector_from_rig(rig: dict[str, Any], width: int, height: int
 def rig_from_profile(profile: dict[str, Any] | None) -> dict[str, Any] | None:
     """The rig description a session's stored profile names, or None.
 
-    The virtual rig keeps it in the camera's settings (``rig``); a bench profile may name a
-    rig TOML in the sheet projector's settings (``rig = "bench.toml"``).
+    A bench profile names a rig TOML in its ``[profile]`` table (``rig = "bench.toml"``); the
+    virtual rig keeps the whole description in the camera's settings (``rig``).
     """
     if not isinstance(profile, dict):
         return None
-    for role in ("sheet_projector", "camera"):
+    for role in ("profile", "camera"):
         settings = profile.get(role)
         if not isinstance(settings, dict):
             continue

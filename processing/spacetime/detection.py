@@ -187,8 +187,11 @@ class SurfaceDetector:
         self._cand: deque[tuple] = deque(maxlen=3)     # (t, v, u, offset, passing)
         self._depth = np.full(shape, np.nan, np.float32)
         # relight watch: halfway level between before and after each kept edge (+inf: none)
-        self._mid = np.full(shape, np.inf, np.float32)
+        # (integer: a frame value v exceeds the level m exactly when v > floor(m))
+        self._never = np.iinfo(self.dtype).max
+        self._mid = np.full(shape, self._never, self.dtype)
         self._run = np.zeros(shape, np.uint8)
+        self._bright = np.zeros(shape, bool)
         self._revoked: list[tuple[np.ndarray, np.ndarray]] = []
         self.revoked_total = 0
         self.frames_in = 0
@@ -231,13 +234,14 @@ class SurfaceDetector:
         Every kept edge is at least 4 frames old here (kept at frame j when median frame
         j + 3 arrived), so its own transition is over.
         """
-        bright = median > self._mid
-        self._run = np.where(bright, self._run + np.uint8(1), np.uint8(0)).astype(np.uint8)
+        bright = np.greater(median, self._mid, out=self._bright)
+        np.add(self._run, 1, out=self._run, where=bright)
+        np.multiply(self._run, bright, out=self._run)             # run = (run + 1) · bright
         relit = self._run >= self.params.relit_frames
         if relit.any():
             v, u = np.nonzero(relit)
             self._depth[v, u] = np.nan
-            self._mid[v, u] = np.inf
+            self._mid[v, u] = self._never
             self._run[v, u] = 0
             self._revoked.append((v, u))
             self.revoked_total += len(v)
@@ -302,9 +306,9 @@ class SurfaceDetector:
         self._depth[v, u] = depth
         if self.params.relit_frames > 0 and len(v):
             frames = dict(self._med)
-            before = frames[max(i - 2, min(frames))][v, u].astype(np.float32)
-            after = frames[min(i + 2, max(frames))][v, u].astype(np.float32)
-            self._mid[v, u] = np.where(before > after, 0.5 * (before + after), np.inf)
+            before = frames[max(i - 2, min(frames))][v, u].astype(np.int64)
+            after = frames[min(i + 2, max(frames))][v, u].astype(np.int64)
+            self._mid[v, u] = np.where(before > after, (before + after) // 2, self._never)
             self._run[v, u] = 0
         if len(gone_v):     # withdrawn points first (depth NaN), then the new ones
             v = np.concatenate([gone_v, v])

@@ -500,8 +500,7 @@ class CalibrationTab(WorkflowTab):
             return None
         projector, camera = self._device("sheet_projector"), self._device("camera")
         folder = Path(tempfile.mkdtemp(prefix="ltstudio-calibration-"))
-        profile = {role: config.to_json() for role, config in
-                   self.context.devices.profile.roles.items()}
+        profile = self.context.devices.profile.session_mapping()
         probe = getattr(self, "_probe", None) if self.auto_range_check.isChecked() else None
         writer = SessionWriter.create(folder, profile=profile,
                                       plan={**spec, "target": target.to_json(),
@@ -769,8 +768,7 @@ class CalibrationTab(WorkflowTab):
                                             "angles_rad": [0.0]}}
         steps = list(make_plan(spec))
         folder = Path(tempfile.mkdtemp(prefix="ltstudio-validation-"))
-        profile = {role: config.to_json() for role, config in
-                   self.context.devices.profile.roles.items()}
+        profile = self.context.devices.profile.session_mapping()
         writer = SessionWriter.create(folder, profile=profile, plan=spec,
                                       capacity=dry_run(steps).captures)
         plan = submit_plan(self.context, steps, name="Validation scan", writer=writer,

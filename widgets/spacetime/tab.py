@@ -237,8 +237,7 @@ class SpaceTimeTab(WorkflowTab):
                                             "angles_rad": [math.radians(self.angle_spin.value())]}}
         steps = list(make_plan(spec))
         folder = new_session_folder(self.context.settings, "sweep")
-        profile = {role: config.to_json() for role, config in
-                   self.context.devices.profile.roles.items()}
+        profile = self.context.devices.profile.session_mapping()
         scene = self._rig_scene()
         extra = {}
         if scene is not None:     # the mounted object goes into the stored profile: resume rebuilds it

@@ -75,6 +75,25 @@ def test_rig_from_profile_and_bad_input(tmp_path):
     assert rig_from_profile({"camera": {"plugin": "opencv-camera"}}) is None
     assert rig_from_profile(None) is None
     with pytest.raises(CalibrationError, match="missing.toml"):
-        rig_from_profile({"sheet_projector": {"rig": str(tmp_path / "missing.toml")}})
+        rig_from_profile({"profile": {"rig": str(tmp_path / "missing.toml")}})
     with pytest.raises(CalibrationError, match="n_liquid"):
         laser_image_directions(pinhole_rays(), projector_from_rig(rig, WIDTH, HEIGHT)[0], 0.5)
+
+
+def test_a_bench_profile_names_its_rig_and_the_calibration_uses_it(tmp_path):
+    from devices.errors import ProfileError
+    from devices.profile import load_profile, parse_profile
+
+    (tmp_path / "bench-rig.toml").write_text("[projector.surface]\n"
+                                             "position_mm = [240.0, 25.0, -330.0]\n")
+    (tmp_path / "bench.toml").write_text('[profile]\nname = "bench"\nrig = "bench-rig.toml"\n'
+                                         '[camera]\nplugin = "sim-camera"\nurl = "sim://rig"\n')
+    profile = load_profile(tmp_path / "bench.toml")
+    assert profile.rig == str(tmp_path / "bench-rig.toml")        # relative to the profile
+    stored = profile.session_mapping()                            # what a session keeps
+    assert parse_profile(stored).rig == profile.rig
+    rig = rig_from_profile(stored)
+    assert rig["projector"]["surface"]["position_mm"] == [240.0, 25.0, -330.0]
+    assert rig["tank"] == load_rig()["tank"]                      # the rest from the defaults
+    with pytest.raises(ProfileError, match="rig"):
+        parse_profile({"profile": {"rig": 3}})
