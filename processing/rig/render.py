@@ -368,7 +368,7 @@ class RigRenderer:
         with ThreadPoolExecutor(max_workers=WORKERS) as pool:
             list(pool.map(lambda b: self._precompute_block(pre, b, visible_end[b], intervals[b]),
                           blocks))
-        self._surface_terms(pre, intersector, angle)
+        self._surface_terms(pre, intersector, angle, hit_cell)
         self._specks(pre, visible_end)
         pre.hit_galvo[~np.isfinite(pre.hit_galvo)] = np.nan
         log.debug("precomputed angle %.4f rad: %d pixels, %d object candidates", angle, n,
@@ -504,19 +504,14 @@ class RigRenderer:
         return theta[rows, k] * (1 - w) + theta[rows, k + 1] * w
 
     def _surface_terms(self, pre: AnglePrecompute, intersector: MeshIntersector,
-                       angle: float) -> None:
+                       angle: float, hit_cell: np.ndarray) -> None:
         g, setup = self.geometry, self.setup
         optics = g.optics
         hit = np.isfinite(pre.first_hit_mm)
         idx = np.flatnonzero(hit)
         o, d = self.ray_origins[idx], self.ray_directions[idx]
         points = o + pre.first_hit_mm[idx, None] * d
-        cells = np.array([0] * len(idx), dtype=np.int64)
-        if len(idx):
-            # the cell of the first hit is recovered by re-querying (cheap for hit rays only)
-            cells = np.array([intersector.hits(o[k], d[k],
-                                               float(pre.first_hit_mm[i]) + 1e-3)[1][0]
-                              for k, i in enumerate(idx)], dtype=np.int64)
+        cells = hit_cell[idx]                  # the cell of each ray's first crossing
         normals = intersector.cell_normals[cells] if len(idx) else np.empty((0, 3))
         normals = np.where((np.sum(normals * d, axis=1) > 0)[:, None], -normals, normals)
         # room light (Lambert) with the albedo of the object or the printed target
