@@ -186,8 +186,8 @@ class SurfaceDetector:
         self._spatial: deque[tuple[int, tuple]] = deque(maxlen=3)       # dense (g_u, g_v)
         self._cand: deque[tuple] = deque(maxlen=3)     # (t, v, u, offset, passing)
         self._depth = np.full(shape, np.nan, np.float32)
-        # relight watch: halfway level between before and after each kept edge (+inf: none)
-        # (integer: a frame value v exceeds the level m exactly when v > floor(m))
+        # relight watch: halfway level between before and after each kept edge (dtype max:
+        # none; integer, since a frame value v exceeds a level m exactly when v > floor(m))
         self._never = np.iinfo(self.dtype).max
         self._mid = np.full(shape, self._never, self.dtype)
         self._run = np.zeros(shape, np.uint8)
