@@ -27,9 +27,10 @@ for _name in ("app", "widgets", "devices", "processing", "resources"):
         raise RuntimeError(f"package {_name!r} is imported from {_file}, not from {REPO_ROOT}; "
                            "another package of that name shadows the studio's")
 
-# Library threads that live for the whole process by design (zarr's I/O loop, Qt internals).
+# Library threads that live for the whole process by design (zarr's I/O loop, Qt internals,
+# the offload executor dask.distributed creates once per process).
 _LONG_LIVED_THREAD_PREFIXES = ("zarr", "asyncio", "QDBus", "ThreadPoolExecutor", "Dummy-",
-                               "pydevd")
+                               "pydevd", "Dask-Offload")
 
 
 def _is_ours(thread: threading.Thread) -> bool:

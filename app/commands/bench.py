@@ -181,8 +181,12 @@ def _bench_out_of_core(args, width: int, height: int) -> dict:
         reset = _peak_rss_reset()
         before = _peak_rss_mb()
         started = time.perf_counter()
+        workers_mb = None
         if args.dask:
-            result = detect_surface_dask(array, params, workers=args.workers)
+            from processing.spacetime.out_of_core import local_cluster
+            with local_cluster(args.workers) as client:
+                result = detect_surface_dask(array, params, workers=args.workers)
+                workers_mb = sorted(client.run(_peak_rss_mb).values())
         else:
             result = detect_surface_chunked(array, params, workers=args.workers)
         seconds = time.perf_counter() - started
@@ -194,7 +198,9 @@ def _bench_out_of_core(args, width: int, height: int) -> dict:
                 "mvoxel_per_s": voxels / seconds / 1e6, "coverage": result.coverage,
                 "rms_error_frames": _rms_error(result.depth, truth),
                 "peak_rss_mb": peak, "rss_before_mb": before,
-                "peak_is_of_detection_only": reset, "store": str(store)}
+                "peak_is_of_detection_only": reset, "store": str(store),
+                **({"worker_peak_rss_mb": workers_mb,
+                    "total_peak_rss_mb": peak + sum(workers_mb)} if workers_mb else {})}
     finally:
         if temporary:
             shutil.rmtree(store.parent, ignore_errors=True)
@@ -220,5 +226,7 @@ def _text(data: dict) -> str:
                 f"  same surface as batch: {'yes' if data['same_surface'] else 'NO'}")
     return (f"out-of-core detection ({data['mode']}): {size} ({data['sweep_gb']:.2f} GB)\n"
             f"  {data['mvoxel_per_s']:.1f} Mvoxel/s ({data['seconds']:.1f} s), "
-            f"peak memory {data['peak_rss_mb']:.0f} MB\n"
-            f"  coverage {data['coverage']:.3f}, RMS error {data['rms_error_frames']:.3f} frames")
+            f"peak memory {data['peak_rss_mb']:.0f} MB"
+            + (f" + dask workers {', '.join(f'{m:.0f}' for m in data['worker_peak_rss_mb'])} MB"
+               f" = {data['total_peak_rss_mb']:.0f} MB" if "worker_peak_rss_mb" in data else "")
+            + f"\n  coverage {data['coverage']:.3f}, RMS error {data['rms_error_frames']:.3f} frames")

@@ -32,7 +32,8 @@ def register(subparsers) -> None:
                          help="detection parameters (default: resources/presets/detection/"
                               "default.toml)")
     surface.add_argument("--dask", action="store_true",
-                         help="detect with dask (blocks of the sweep in parallel)")
+                         help="detect with dask: a local cluster of worker processes "
+                              "(or the active Client)")
     surface.add_argument("--icp", action="store_true",
                          help="refine the turntable alignment of the orientations by ICP")
     surface.add_argument("--json", action="store_true", help="print JSON")

@@ -10,6 +10,7 @@ frame (turntable angle 0).
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Callable
@@ -23,7 +24,7 @@ from processing.mesh.merge import ScanMesh, merge_scans
 from processing.mesh.organized import MeshError, mesh_organized_points
 from processing.spacetime.detection import DetectionResult
 from processing.spacetime.out_of_core import (IndexedFrames, detect_surface_chunked,
-                                              detect_surface_dask)
+                                              detect_surface_dask, local_cluster)
 from processing.spacetime.params import DetectionError, DetectionParams
 
 log = logging.getLogger(__name__)
@@ -150,6 +151,27 @@ def reconstruct_surface(frames, orientations: list[Orientation],
     triangulator = FrameTriangulator(calibration.rays, calibration.sheets,
                                      calibration.volume_bounds_mm)
     result = SurfaceReconstruction(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+    with local_cluster(workers) if use_dask else contextlib.nullcontext():
+        _reconstruct_orientations(result, frames, orientations, calibration, params, triangulator,
+                                  use_dask=use_dask, chunk_frames=chunk_frames, workers=workers,
+                                  progress=progress)
+    scans = [o.mesh for o in result.orientations if len(o.mesh.vertices)]
+    if not scans:
+        raise DetectionError("no surface found: the detection parameters find nothing in "
+                             "this session (all-dark sweep, or θ_t / θ_u too strict?)")
+    try:
+        result.vertices, result.faces = merge_scans(scans)
+    except MeshError as exc:
+        raise DetectionError(str(exc)) from None
+    result.seconds = time.perf_counter() - started
+    return result
+
+
+def _reconstruct_orientations(result: SurfaceReconstruction, frames, orientations, calibration,
+                              params: DetectionParams, triangulator: FrameTriangulator, *,
+                              use_dask: bool, chunk_frames: int, workers: int | None,
+                              progress) -> None:
+    """Detect, triangulate and mesh every orientation into ``result``."""
     for orientation in orientations:
         source = IndexedFrames(frames, orientation.frames)
         if source.shape[0] < 3:
@@ -168,13 +190,3 @@ def reconstruct_surface(frames, orientations: list[Orientation],
                      f"{detection.points} surface pixels")
         result.orientations.append(reconstruct_orientation(detection, orientation, triangulator,
                                                            max_jump=params.max_jump))
-    scans = [o.mesh for o in result.orientations if len(o.mesh.vertices)]
-    if not scans:
-        raise DetectionError("no surface found: the detection parameters find nothing in "
-                             "this session (all-dark sweep, or θ_t / θ_u too strict?)")
-    try:
-        result.vertices, result.faces = merge_scans(scans)
-    except MeshError as exc:
-        raise DetectionError(str(exc)) from None
-    result.seconds = time.perf_counter() - started
-    return result

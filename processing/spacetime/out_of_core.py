@@ -12,6 +12,7 @@ the frames a … b − 1 as an array: a numpy array, a ``zarr.Array`` (a session
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Callable, Sequence
 
@@ -22,6 +23,9 @@ from processing.spacetime.median import median_filter_3x3x3
 from processing.spacetime.params import DetectionError, DetectionParams
 
 log = logging.getLogger(__name__)
+
+#: `detect_surface_dask`'s default scheduler: a distributed LocalCluster (or the active Client).
+LOCAL_CLUSTER = "local-cluster"
 
 
 class IndexedFrames:
@@ -114,7 +118,7 @@ def block_ranges(total: int, block_frames: int) -> list[tuple[int, int, int, int
 
 def detect_surface_dask(source, params: DetectionParams | None = None, *,
                         block_frames: int = 64, workers: int | None = None,
-                        scheduler: str = "threads",
+                        scheduler: str = LOCAL_CLUSTER,
                         laser_field: np.ndarray | None = None) -> DetectionResult:
     """Detect the first surface with dask: the sweep's median filter in parallel blocks.
 
@@ -134,20 +138,20 @@ def detect_surface_dask(source, params: DetectionParams | None = None, *,
         Parallel blocks (default: the CPUs available); each block's median runs on one
         thread.
     scheduler
-        A dask scheduler name ("threads", "synchronous", "processes") — or, with
-        ``distributed`` installed and a ``Client`` active, that client is used.
+        ``"local-cluster"`` (default): the active ``distributed.Client`` if there is one, else
+        a ``LocalCluster`` of ``workers`` processes with one thread each, started for this
+        call (`local_cluster`); or a dask scheduler name ("threads", "synchronous",
+        "processes").
     laser_field
         Per-pixel laser directions (`SurfaceDetector`).
     """
     import dask
     import dask.array as da
 
-    from processing.spacetime.median import default_workers
-
     check_stack(source)
     params = params or DetectionParams()
     total = source.shape[0]
-    workers = default_workers() if workers is None else max(1, int(workers))
+    workers = default_cluster_workers() if workers is None else max(1, int(workers))
     try:
         array = da.from_zarr(source) if _is_zarr(source) else None
     except Exception:  # an exotic store dask cannot wrap: fall back to delayed reads
@@ -156,23 +160,78 @@ def detect_surface_dask(source, params: DetectionParams | None = None, *,
     detector = SurfaceDetector(source.shape[1:], source.dtype, params, workers=1,
                                laser_field=laser_field)
     try:
-        for first in range(0, len(blocks), workers):
-            tasks = []
-            for read_start, read_stop, keep_start, keep_stop in blocks[first:first + workers]:
-                frames = (array[read_start:read_stop] if array is not None
-                          else dask.delayed(_read, pure=False)(source, read_start, read_stop))
-                tasks.append(dask.delayed(_median_block)(frames, keep_start - read_start,
-                                                         read_stop - keep_stop, params.median))
-            for filtered in dask.compute(*tasks, scheduler=scheduler, num_workers=workers):
-                for frame in filtered:
-                    if params.median:
-                        detector.push_filtered(frame)
+        with _compute_with(scheduler, workers) as compute:
+            for first in range(0, len(blocks), workers):
+                tasks = []
+                for read_start, read_stop, keep_start, keep_stop in blocks[first:first + workers]:
+                    if array is not None:
+                        frames = array[read_start:read_stop]        # read by the worker
+                    elif isinstance(source, np.ndarray):
+                        frames = source[read_start:read_stop]       # only the block is sent
                     else:
-                        detector.push(frame)
+                        frames = dask.delayed(_read, pure=False)(source, read_start, read_stop)
+                    tasks.append(dask.delayed(_median_block)(frames, keep_start - read_start,
+                                                             read_stop - keep_stop,
+                                                             params.median))
+                _feed(detector, compute(tasks), params.median)
         _, result = detector.finish()
     finally:
         detector.close()
     return result
+
+
+def _feed(detector: SurfaceDetector, blocks, filtered: bool) -> None:
+    for block in blocks:
+        for frame in block:
+            if filtered:
+                detector.push_filtered(frame)
+            else:
+                detector.push(frame)
+
+
+def default_cluster_workers() -> int:
+    from processing.spacetime.median import default_workers
+    return default_workers()
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int | None = None):
+    """A ``distributed`` LocalCluster of ``workers`` processes (one thread each) and its
+    Client, active inside the block; the active Client instead if there already is one."""
+    try:
+        from distributed import Client, LocalCluster, get_client
+    except ImportError:
+        raise DetectionError("dask's local cluster needs the 'distributed' package "
+                             "(pip install distributed)") from None
+    try:
+        existing = get_client()
+    except ValueError:
+        existing = None
+    if existing is not None:
+        yield existing
+        return
+    workers = default_cluster_workers() if workers is None else max(1, int(workers))
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.WARNING)
+    client = Client(cluster)
+    log.info("dask local cluster: %d worker processes", workers)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+@contextlib.contextmanager
+def _compute_with(scheduler: str, workers: int):
+    """``compute(tasks) -> results in order`` on the chosen dask scheduler."""
+    import dask
+
+    if scheduler == LOCAL_CLUSTER:
+        with local_cluster(workers) as client:
+            yield lambda tasks: client.gather(client.compute(tasks))
+    else:
+        yield lambda tasks: dask.compute(*tasks, scheduler=scheduler, num_workers=workers)
 
 
 def _read(source, start: int, stop: int) -> np.ndarray:

@@ -121,7 +121,8 @@ def test_an_edge_whose_pixel_lights_up_again_is_withdrawn():
     assert np.array_equal(reference.depth_raw, watched.depth_raw, equal_nan=True)
     # and the out-of-core paths, whose blocks cut through the shadow
     for result in (detect_surface_chunked(stack, PARAMS, chunk_frames=4),
-                   detect_surface_dask(stack, PARAMS, block_frames=6, workers=2)):
+                   detect_surface_dask(stack, PARAMS, block_frames=6, workers=2,
+                                       scheduler="threads")):
         assert np.array_equal(result.depth_raw, watched.depth_raw, equal_nan=True)
 
 
@@ -132,11 +133,18 @@ def test_out_of_core_chunked_and_dask_equal_batch(sphere, tmp_path):
     store[:] = stack
     batch = detect_surface(stack, PARAMS)
     for result in (detect_surface_chunked(store, PARAMS, chunk_frames=5),
-                   detect_surface_dask(store, PARAMS, block_frames=7, workers=2),
-                   detect_surface_dask(stack, PARAMS, block_frames=1, workers=1),
+                   detect_surface_dask(stack, PARAMS, block_frames=1, workers=1,
+                                       scheduler="threads"),
                    detect_surface_dask(IndexedFrames(store, range(len(stack))), PARAMS,
-                                       block_frames=11)):
+                                       block_frames=11, scheduler="synchronous")):
         assert np.array_equal(result.depth, batch.depth, equal_nan=True)
+    # the default: a local dask cluster of worker processes reading the Zarr store themselves
+    from processing.spacetime.out_of_core import local_cluster
+    with local_cluster(2) as client:
+        assert len(client.scheduler_info()["workers"]) == 2
+        for source in (store, IndexedFrames(store, range(len(stack))), stack):
+            result = detect_surface_dask(source, PARAMS, block_frames=7, workers=2)
+            assert np.array_equal(result.depth, batch.depth, equal_nan=True)
 
 
 def test_all_dark_sweep_finds_nothing():
