@@ -28,6 +28,10 @@ SCENES = {"sphere": ["--shape", "sphere"],
           "torus": None}                   # the mesh file, written by the fixture
 N_MIN = 50                                 # the shipped preset's segment size
 
+# The fixture records and reconstructs everything (about 4 minutes here, more on a slower or
+# busier machine): the first test's time limit covers it.
+pytestmark = pytest.mark.timeout(1500)
+
 
 def cli(*args) -> list[str]:
     return [sys.executable, "-m", "app", *map(str, args)]
@@ -47,24 +51,36 @@ def pipeline(tmp_path_factory):
     torus = folder / "torus-model.ply"              # the input mesh file (not an output name)
     pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.4).triangulate().save(torus)
     SCENES_RUN = dict(SCENES, torus=["--mesh", torus])
-    run = lambda *args: subprocess.Popen(cli(*args), stdout=subprocess.PIPE,  # noqa: E731
-                                         stderr=subprocess.PIPE, text=True)
-    calibration = run("simulate", "calibration", "--resolution", RESOLUTION,
-                      "--out", folder / "cal", "--json")
-    scans = {name: run("simulate", "scan", *scene, "--size-mm", SIZE_MM, "--frames", 256,
-                       "--orientations", ORIENTATIONS, "--resolution", RESOLUTION,
-                       "--out", folder / name, "--json")
-             for name, scene in SCENES_RUN.items()}
-    finish(calibration, "simulate calibration")
-    fit = finish(run("calibrate", "scanner", folder / "cal", "--out", folder / "cal.npz",
-                     "--json"), "calibrate scanner")
-    for name, process in scans.items():
-        finish(process, f"simulate scan {name}")
-    meshes = {name: run("reconstruct", "surface", folder / name, "--calibration",
-                        folder / "cal.npz", "--out", folder / f"{name}.ply", "--json")
-              for name in SCENES}
-    results = {name: finish(process, f"reconstruct surface {name}")
-               for name, process in meshes.items()}
+    children: list[subprocess.Popen] = []
+
+    def run(*args) -> subprocess.Popen:
+        child = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True)
+        children.append(child)
+        return child
+
+    try:
+        calibration = run("simulate", "calibration", "--resolution", RESOLUTION,
+                          "--out", folder / "cal", "--json")
+        scans = {name: run("simulate", "scan", *scene, "--size-mm", SIZE_MM, "--frames", 256,
+                           "--orientations", ORIENTATIONS, "--resolution", RESOLUTION,
+                           "--out", folder / name, "--json")
+                 for name, scene in SCENES_RUN.items()}
+        finish(calibration, "simulate calibration")
+        fit = finish(run("calibrate", "scanner", folder / "cal", "--out", folder / "cal.npz",
+                         "--json"), "calibrate scanner")
+        for name, process in scans.items():
+            finish(process, f"simulate scan {name}")
+        meshes = {name: run("reconstruct", "surface", folder / name, "--calibration",
+                            folder / "cal.npz", "--out", folder / f"{name}.ply", "--json")
+                  for name in SCENES}
+        results = {name: finish(process, f"reconstruct surface {name}")
+                   for name, process in meshes.items()}
+    finally:                 # never leave a child running (it would slow every later test)
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+                child.communicate()
     return folder, fit, results
 
 
