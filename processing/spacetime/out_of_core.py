@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from processing.spacetime.detection import DetectionResult, SurfaceDetector, check_stack
-from processing.spacetime.median import median_filter_3x3x3
+from processing.spacetime.median import default_workers, median_filter_3x3x3
 from processing.spacetime.params import DetectionError, DetectionParams
 
 log = logging.getLogger(__name__)
@@ -151,7 +151,7 @@ def detect_surface_dask(source, params: DetectionParams | None = None, *,
     check_stack(source)
     params = params or DetectionParams()
     total = source.shape[0]
-    workers = default_cluster_workers() if workers is None else max(1, int(workers))
+    workers = default_workers() if workers is None else max(1, int(workers))
     try:
         array = da.from_zarr(source) if _is_zarr(source) else None
     except Exception:  # an exotic store dask cannot wrap: fall back to delayed reads
@@ -189,11 +189,6 @@ def _feed(detector: SurfaceDetector, blocks, filtered: bool) -> None:
                 detector.push(frame)
 
 
-def default_cluster_workers() -> int:
-    from processing.spacetime.median import default_workers
-    return default_workers()
-
-
 @contextlib.contextmanager
 def local_cluster(workers: int | None = None):
     """A ``distributed`` LocalCluster of ``workers`` processes (one thread each) and its
@@ -210,7 +205,7 @@ def local_cluster(workers: int | None = None):
     if existing is not None:
         yield existing
         return
-    workers = default_cluster_workers() if workers is None else max(1, int(workers))
+    workers = default_workers() if workers is None else max(1, int(workers))
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.WARNING)
     client = Client(cluster)
