@@ -10,11 +10,32 @@ from pathlib import Path
 
 from app import __version__
 from app.commands import COMMAND_MODULES, CommandError
+from processing.io.files import one_line
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2, like every other bad-input path
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def file_errors() -> tuple[type[Exception], ...]:
+    """The typed errors of the studio's file readers and of the atomic writer.
+
+    Each message is one line naming the file and what is wrong; a command that does not turn
+    one into a `CommandError` itself still exits 2 with it. (Imported on first use: the error
+    path need not slow down every start.)
+    """
+    from devices.errors import ProfileError
+    from processing.calibration.errors import CalibrationError
+    from processing.io.atomic import WriteError
+    from processing.rig.description import RigError
+    from processing.rig.shapes import ShapeError
+    from processing.spacetime.params import DetectionError
+    from processing.waves.actuators import ActuatorProfileError
+    from processing.waves.presets import PresetError
+
+    return (CalibrationError, ShapeError, DetectionError, ActuatorProfileError, PresetError,
+            ProfileError, RigError, WriteError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                            tab=args.tab)
         return int(args.func(args) or 0)
     except CommandError as exc:
-        sys.stderr.write(f"ltstudio: error: {exc}\n")
+        sys.stderr.write(f"ltstudio: error: {one_line(exc)}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("ltstudio: interrupted\n")
@@ -54,6 +75,11 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except Exception as exc:     # a file refused by its reader: exit 2, never a traceback
+        if not isinstance(exc, file_errors()):
+            raise
+        sys.stderr.write(f"ltstudio: error: {one_line(exc)}\n")
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

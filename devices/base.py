@@ -4,18 +4,24 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from devices.errors import DeviceNotConnected
+from devices.validation import reject_unknown_settings
 
 
 class BaseDevice:
     """Minimal base: keeps the URL and settings, tracks the connection, offers a context manager.
 
-    Subclasses set ``plugin_name`` and ``kind`` and implement ``_open``/``_close``.
+    Subclasses set ``plugin_name`` and ``kind`` and implement ``_open``/``_close``. A subclass
+    that lists its profile settings in ``known_settings`` refuses any other setting (a typo in
+    a profile) with a `ValueError` at construction; None accepts any.
     """
 
     plugin_name: ClassVar[str] = ""
     kind: ClassVar[str] = ""
+    known_settings: ClassVar[frozenset[str] | None] = None
 
     def __init__(self, url: str = "", **settings: Any):
+        if self.known_settings is not None:
+            reject_unknown_settings(self.plugin_name, settings, self.known_settings)
         self.url = url
         self.settings = dict(settings)
         self._connected = False

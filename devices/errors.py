@@ -1,6 +1,8 @@
 """Typed device errors. Each names the port, the command and the reply where there is one."""
 from __future__ import annotations
 
+from processing.cancellation import Cancelled
+
 
 class DeviceError(Exception):
     """Base of all device errors.
@@ -52,7 +54,7 @@ class DeviceNotConnected(DeviceError):
     """An operation was asked of a device that is not connected."""
 
 
-class DeviceCancelled(DeviceError):
+class DeviceCancelled(DeviceError, Cancelled):
     """A slow operation was cancelled before it finished."""
 
 

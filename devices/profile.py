@@ -17,13 +17,13 @@ direction (a centimetre-accurate measurement is enough).
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from devices.errors import ProfileError
 from devices.protocols import ROLE_KINDS
+from processing.io.files import read_toml_file
 
 ROLES: tuple[str, ...] = tuple(ROLE_KINDS)
 
@@ -92,14 +92,4 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> DeviceProfi
 def load_profile(path: str | Path) -> DeviceProfile:
     """Read and validate a profile file; `ProfileError` names the file and the field."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProfileError(f"{path}: profile file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"{path}: cannot read profile ({exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProfileError(f"{path}: not valid TOML ({exc})") from None
-    return parse_profile(data, str(path))
+    return parse_profile(read_toml_file(path, "profile file", ProfileError), str(path))

@@ -1,7 +1,8 @@
 """``ltstudio acquire PLAN --out SESSION``: run a plan on the devices and record a session.
 
-Also holds what ``ltstudio session resume`` shares with it: connecting the devices a plan needs
-and running the plan into a session with progress on stderr.
+Also holds what ``ltstudio session resume`` and ``ltstudio simulate`` share with it: connecting
+the devices a plan needs and running the plan into a session (`devices.acquisition`) with
+progress on stderr.
 """
 from __future__ import annotations
 
@@ -17,19 +18,16 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
+from devices.acquisition import Acquisition, AcquisitionError, start_session
 from devices.errors import DeviceError, ProfileError
 from devices.manager import DeviceManager
-from devices.plans.library import (
-    PlanError, PlanSpec, dry_run, make_plan, normalize_spec, plan_fingerprint, plan_names,
-)
-from devices.plans.runner import FrameCaptured, PlanRunner, Progress, RunEvent
-from devices.plans.steps import Step, step_roles
+from devices.plans.library import PlanError, PlanSpec, dry_run, make_plan, normalize_spec, plan_names
+from devices.plans.replay import PlanReplayError
+from devices.plans.runner import FrameCaptured, PlanProgress, PlanRunner, RunEvent
+from devices.plans.steps import PlanAborted
 from devices.profile import DeviceProfile, load_profile
-from processing.io.session import SessionError, SessionWriteError, SessionWriter, open_session
+from processing.io.session import SessionWriteError, open_session
 
-#: Runner and writer settings stored in a session, so a resume runs the same way.
-DEFAULT_SETTINGS: dict[str, Any] = {"move_timeout_s": 120.0, "filter_timeout_s": 30.0,
-                                    "snap_timeout_s": 10.0, "writer_queue_size": 32}
 PROGRESS_INTERVAL_S = 0.5
 
 
@@ -52,20 +50,12 @@ def register(subparsers) -> None:
 
 
 def acquire(args: argparse.Namespace) -> int:
-    spec, steps = build_plan(args.plan, parse_params(args.param))
+    spec = build_spec(args.plan, parse_params(args.param))
     profile = _load_profile(args.profile)
-    summary = dry_run(steps)
-    plan_record = {**spec.to_json(), "fingerprint": plan_fingerprint(steps), **summary.to_json()}
-    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
-        raise CommandError(f"{args.out}: already exists and is not an empty folder")
-
-    def create_writer() -> SessionWriter:
-        return SessionWriter.create(args.out, profile=profile_mapping(profile), plan=plan_record,
-                                    settings=DEFAULT_SETTINGS, capacity=summary.captures,
-                                    queue_size=DEFAULT_SETTINGS["writer_queue_size"])
-
-    result = run_into_session(args.out, steps, create_writer, profile, DEFAULT_SETTINGS,
-                              skip_steps=0)
+    summary = dry_run(make_plan(spec))
+    check_new_folder(args.out)
+    result = run_acquisition(profile, summary.roles,
+                             lambda: open_acquisition(spec, profile, folder=args.out))
     emit(result, args.json, result_text)
     return 0 if result["complete"] else 1
 
@@ -107,12 +97,28 @@ def _degrees_to_radians(value: Any, item: str) -> Any:
     return [convert(v) for v in value] if isinstance(value, list) else convert(value)
 
 
-def build_plan(name: str, params: dict[str, Any]) -> tuple[PlanSpec, list[Step]]:
-    """The normalised spec and the listed steps, or `CommandError` naming the bad parameter."""
+def build_spec(name: str, params: dict[str, Any]) -> PlanSpec:
+    """The normalised spec, checked by a dry run, or `CommandError` naming the bad parameter."""
     try:
         spec = normalize_spec({"name": name, "params": params})
-        return spec, list(make_plan(spec))
+        dry_run(make_plan(spec))
     except PlanError as exc:
+        raise CommandError(str(exc)) from None
+    return spec
+
+
+def check_new_folder(out: Path) -> None:
+    """Refuse an ``--out`` that exists and is not an empty folder (before devices connect)."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CommandError(f"{out}: already exists and is not an empty folder")
+
+
+def open_acquisition(spec: PlanSpec, profile: DeviceProfile | dict[str, Any], **options: Any
+                     ) -> Acquisition:
+    """`devices.acquisition.start_session`, with its refusals as `CommandError`."""
+    try:
+        return start_session(spec, profile, **options)
+    except AcquisitionError as exc:
         raise CommandError(str(exc)) from None
 
 
@@ -143,25 +149,27 @@ def connect_roles(manager: DeviceManager, roles: set[str]) -> dict[str, Any]:
     return {role: manager.device(role) for role in roles}
 
 
-def run_into_session(path: Path, steps: list[Step], open_writer: Callable[[], SessionWriter],
-                     profile: DeviceProfile, settings: dict[str, Any], *,
-                     skip_steps: int) -> dict[str, Any]:
-    """Connect the plan's devices, open the session writer, run the plan; return a result dict."""
+def run_acquisition(profile: DeviceProfile, roles: Any,
+                    open_session_: Callable[[], Acquisition]) -> dict[str, Any]:
+    """Connect the plan's devices, then open the session and run (or continue) its plan.
+
+    The session is opened only once the devices are connected, so a bench that is not there
+    leaves no empty session behind. Returns the result dict of `result_text`.
+    """
     manager = DeviceManager(profile)
+    path: Path | None = None
     try:
-        devices = connect_roles(manager, step_roles(steps))
-        try:
-            writer = open_writer()
-        except (SessionError, SessionWriteError, OSError) as exc:
-            raise CommandError(str(exc)) from None
-        runner = PlanRunner(devices, writer, move_timeout_s=settings["move_timeout_s"],
-                            filter_timeout_s=settings["filter_timeout_s"],
-                            snap_timeout_s=settings["snap_timeout_s"])
-        printer = _ProgressPrinter(writer.frames_written)
+        devices = connect_roles(manager, set(roles))
+        acquisition = open_session_()
+        path = acquisition.path
+        runner = acquisition.runner(devices)
+        printer = _ProgressPrinter(acquisition.writer.frames_written)
         with _cancel_on_sigterm(runner):
-            outcome = runner.run(steps, skip_steps=skip_steps, on_event=printer)
+            outcome = acquisition.run(devices, runner=runner, on_event=printer)
         printer.finish()
-    except (DeviceError, SessionWriteError) as exc:
+    except (DeviceError, SessionWriteError, PlanAborted, PlanReplayError) as exc:
+        if path is None:
+            raise CommandError(str(exc)) from None
         raise CommandError(f"acquisition stopped: {exc} — the frames so far are kept in {path}; "
                            f"continue with `ltstudio session resume {path}`") from None
     finally:
@@ -191,7 +199,7 @@ class _ProgressPrinter:
     def __call__(self, event: RunEvent) -> None:
         if isinstance(event, FrameCaptured):
             self.frames = event.index + 1
-        elif isinstance(event, Progress):
+        elif isinstance(event, PlanProgress):
             self.done, self.total = event.done, event.total
             if time.monotonic() - self._last_print >= PROGRESS_INTERVAL_S:
                 self._print()

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from app.commands import CommandError, emit
+from app.commands._arguments import parse_resolution
 
 _FIELDS = ("frames", "width", "height")
 
@@ -48,17 +49,6 @@ def register(subparsers) -> None:
     detect.add_argument("--workers", type=int, default=None, help="threads (default: CPUs)")
     detect.add_argument("--json", action="store_true", help="print JSON")
     detect.set_defaults(func=bench_detect)
-
-
-def parse_resolution(text: str) -> tuple[int, int]:
-    """``"1280x960"`` → (1280, 960)."""
-    try:
-        width, height = (int(part) for part in text.lower().split("x"))
-    except ValueError:
-        raise CommandError(f"--resolution must look like 1280x960, got {text!r}") from None
-    if width < 8 or height < 8:
-        raise CommandError(f"--resolution must be at least 8x8, got {text}")
-    return width, height
 
 
 def _peak_rss_reset() -> bool:

@@ -108,6 +108,7 @@ def _run(session: Path, fps: float, frames: int, work: Path) -> dict:
     from PySide6.QtWidgets import QApplication
 
     from app.gui import create_studio
+    from devices.workflows.spacetime import SpaceTimeState
     from processing.io.session import open_session
     from processing.spacetime import detect_surface
     from widgets.spacetime.tab import SpaceTimeTab
@@ -128,38 +129,43 @@ def _run(session: Path, fps: float, frames: int, work: Path) -> dict:
         context.devices.connect_all()
         wait_idle(30.0)
         tab = window.findChild(SpaceTimeTab)
-        tab.sheets_spin.setValue(frames)
+        model = tab.model
+        tab.sweep_box.sheets_spin.setValue(frames)
         refreshes = [0]
         tab.refresh_timer.timeout.connect(lambda: refreshes.__setitem__(0, refreshes[0] + 1))
         samples: list[tuple[float, int, int]] = []
 
         def sample() -> None:
-            stack = tab._stack
+            stack = model.stack
             if stack is not None:
                 samples.append((time.monotonic(), *stack.progress()))
 
         sampler = QTimer()
         sampler.setInterval(20)
         sampler.timeout.connect(sample)
-        plan = tab.start_sweep()
-        if plan is None:
-            raise CommandError("the Space-time tab did not start the sweep")
-        plan.task.finished.connect(loop.quit)
+        job = tab.start_sweep()
+        if job is None:
+            raise CommandError(f"the Space-time tab did not start the sweep: "
+                               f"{tab.status_label.text()}")
+        job.finished.connect(loop.quit)
         started = time.monotonic()
         sampler.start()
         QTimer.singleShot(int(max(60.0, 4 * frames / fps) * 1000), loop.quit)
         loop.exec()
         sampler.stop()
         elapsed = time.monotonic() - started
-        if plan.task.running:
+        if job.running:
             raise CommandError(f"the sweep did not finish within {elapsed:.0f} s")
         wait_idle(30.0)
-        if plan.task.state != "done":
-            raise CommandError(f"the sweep ended {plan.task.state}: {plan.task.error}")
-        stack = tab._stack
-        camera = tab._camera()
-        dropped = int(camera.state().get("dropped", 0)) if camera is not None else None
-        recorded = open_session(tab._sweep.session)
+        if job.state != "done":
+            raise CommandError(f"the sweep ended {job.state}: {job.error}")
+        if model.state is not SpaceTimeState.READY:
+            raise CommandError(f"the viewer did not finish the sweep's detection "
+                               f"({model.state.value}): {tab.status_label.text()}")
+        stack = model.stack
+        camera = context.devices.manager.device("camera")
+        dropped = int(camera.state().get("dropped", 0))
+        recorded = open_session(model.sweep.session)
         stored = recorded.stack()
         live = stack.result
         batch = detect_surface(stored, tab.params_panel.params())     # no calibration chosen

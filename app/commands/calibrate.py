@@ -120,41 +120,18 @@ def _intrinsics_text(data: dict[str, Any]) -> str:
 
 
 def calibrate_scanner_command(args: argparse.Namespace) -> int:
-    from processing.calibration.scanner_session import fit_session
+    from processing.io.atomic import WriteError, check_writable
 
     try:
+        check_writable(args.out)            # before the fit, not after it
+        from processing.calibration.session_fit import fit_session, report_lines
+
         result = fit_session(args.session, args.out, target=args.target,
                              sheet_edge=args.sheet_edge, baseline=not args.no_baseline)
-    except CalibrationError as exc:
+    except (CalibrationError, WriteError) as exc:
         raise CommandError(str(exc)) from None
-    emit(result, args.json, _scanner_text)
+    emit(result, args.json, lambda data: "\n".join(report_lines(data)))
     return 0
-
-
-def _scanner_text(data: dict[str, Any]) -> str:
-    ray = data["ray_rms_mm"]
-    lines = [f"calibration  {data['calibration']}",
-             f"pixels       {data['pixels_calibrated']} calibrated",
-             f"ray fit      RMS {ray:.4f} mm" + ("  (0 with two orientations: a line through two "
-                                                   "points)" if len(data["orientations_deg"]) == 2
-                                                   else ""),
-             f"sheets       {data['sheets']} used, model {data['model']}, RMS "
-             f"{data['sheet_rms_mm']:.4f} mm",
-             f"             {data['model_reason']}",
-             f"fit          {data['fit_s']:.2f} s"]
-    for warning in data["warnings"]:
-        lines.append(f"warning      {warning}")
-    truth = data.get("ground_truth")
-    if truth:
-        lines.append(f"ground truth ray error {truth['ray_error_mm']:.4f} mm, triangulation error "
-                     f"{truth['triangulation_error_mm']:.4f} mm")
-        base = truth.get("baseline")
-        if base:
-            lines.append(f"baseline     (pinhole + planar sheets) ray error "
-                         f"{base['ray_error_mm']:.4f} mm, triangulation error "
-                         f"{base['triangulation_error_mm']:.4f} mm "
-                         f"({base.get('triangulation_error_ratio', float('nan')):.1f}×)")
-    return "\n".join(lines)
 
 
 def scan_sphere_on_rig(out: Path, calibration, size_mm: float, angles: list[float]) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from contextlib import ExitStack
 from pathlib import Path
 
 from app.commands import CommandError, emit
@@ -45,6 +46,7 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
 
     from processing.calibration.calibration_file import load_calibration
     from processing.calibration.errors import CalibrationError
+    from processing.io.atomic import WriteError, atomic_path, check_writable
     from processing.io.session import SessionError, open_session
     from processing.mesh.export import MESH_FORMATS, write_depth_tiff, write_mesh
     from processing.mesh.merge import merge_scans, to_object_frame
@@ -58,18 +60,19 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
                            f"got {args.out.name}")
     if args.depth_map is not None and args.depth_map.suffix.lower() not in (".tif", ".tiff"):
         raise CommandError(f"--depth-map must end in .tif or .tiff, got {args.depth_map.name}")
+    # the files the user named and the outputs first: refuse them before any long work
     try:
         params = load_params(args.params or default_params_path())
+        calibration = load_calibration(args.calibration)
+        for out in (args.out, args.depth_map):
+            if out is not None:
+                check_writable(out)
         reader = open_session(args.session)
-    except (DetectionError, SessionError) as exc:
+    except (DetectionError, CalibrationError, WriteError, SessionError) as exc:
         raise CommandError(str(exc)) from None
     if reader.frames_written == 0 or reader.frame_shape is None:
         raise CommandError(f"{args.session}: the session has no frames")
     height, width = reader.frame_shape[:2]
-    try:
-        calibration = load_calibration(args.calibration)
-    except CalibrationError as exc:
-        raise CommandError(str(exc)) from None
     if calibration.resolution != (width, height):
         cw, ch = calibration.resolution
         raise CommandError(f"{args.calibration}: the calibration is for a {cw}×{ch} camera but "
@@ -109,11 +112,14 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
             transforms = refine_alignment([to_object_frame(s.vertices, s.angle_rad)
                                            for s in scans], reference_faces=scans[0].faces)
             vertices, faces = merge_scans(scans, transforms)
-        write_mesh(args.out, vertices, faces)
-        if args.depth_map is not None:
-            depths = np.stack([o.sheet_depth for o in result.orientations])
-            write_depth_tiff(args.depth_map, depths[0] if len(depths) == 1 else depths)
-    except (DetectionError, MeshError, CalibrationError) as exc:
+        # both outputs or neither: each is renamed into place only when both are written
+        with ExitStack() as outputs:
+            write_mesh(outputs.enter_context(atomic_path(args.out)), vertices, faces)
+            if args.depth_map is not None:
+                depths = np.stack([o.sheet_depth for o in result.orientations])
+                write_depth_tiff(outputs.enter_context(atomic_path(args.depth_map)),
+                                 depths[0] if len(depths) == 1 else depths)
+    except (DetectionError, MeshError, CalibrationError, WriteError) as exc:
         raise CommandError(str(exc)) from None
     data = {"points": int(len(vertices)), "triangles": int(len(faces)),
             "coverage": result.coverage, "seconds": result.seconds,

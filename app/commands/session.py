@@ -7,12 +7,12 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
-from app.commands.acquire import DEFAULT_SETTINGS, result_text, run_into_session
+from app.commands.acquire import result_text, run_acquisition
+from devices.acquisition import AcquisitionError, resume_session
 from devices.errors import ProfileError
-from devices.plans.library import PlanError, PlanSpec, dry_run, make_plan, plan_fingerprint
-from devices.plans.steps import Step
+from devices.plans.library import PlanError, PlanSpec, dry_run, make_plan
 from devices.profile import parse_profile
-from processing.io.session import SessionError, SessionReader, SessionWriter, open_session
+from processing.io.session import SessionError, SessionReader, open_session
 
 
 def register(subparsers) -> None:
@@ -39,9 +39,10 @@ def _open(path: Path) -> SessionReader:
         raise CommandError(str(exc)) from None
 
 
-def _planned_steps(reader: SessionReader) -> list[Step]:
+def _planned_summary(reader: SessionReader):
     try:
-        return list(make_plan(PlanSpec.from_json(reader.plan, f"{reader.path} attribute 'plan'")))
+        spec = PlanSpec.from_json(reader.plan, f"{reader.path} attribute 'plan'")
+        return dry_run(make_plan(spec))
     except PlanError as exc:
         raise CommandError(f"{reader.path}: the stored plan cannot be rebuilt: {exc}") from None
 
@@ -59,15 +60,20 @@ def session_info(args: argparse.Namespace) -> int:
         "torn_last_line": reader.step_log.truncated_tail,
     }
     try:
-        summary = dry_run(_planned_steps(reader))
-        data.update(total_steps=summary.steps, planned_frames=summary.captures)
+        summary = _planned_summary(reader)
+        data.update(total_steps=summary.steps, planned_frames=summary.captures,
+                    counts_estimated=summary.counts_estimated)
     except CommandError as exc:  # info still describes a session whose plan is unknown here
         data["plan_error"] = str(exc)
-    ok = True
+    chunks = reader.check_chunks()             # cheap: file sizes and stored-byte CRCs
+    data["missing_frames"] = chunks.missing
+    data["damaged_frames"] = chunks.corrupt
+    ok = chunks.ok
     if args.verify:
         check = reader.verify()
-        data["verify"] = {"checked": check.checked, "corrupt": check.corrupt}
-        ok = check.ok
+        data["verify"] = {"checked": check.checked, "corrupt": check.corrupt,
+                          "missing": check.missing}
+        ok = ok and check.ok
     emit(data, args.json, _info_text)
     return 0 if ok else 1
 
@@ -77,12 +83,20 @@ def _info_text(data: dict[str, Any]) -> str:
     planned = data.get("planned_frames", "?")
     state = ("complete" if data["complete"] else
              f"incomplete — continue with `ltstudio session resume {data['session']}`")
+    if data["missing_frames"] or data["damaged_frames"]:
+        state = "DAMAGED — " + state
     lines = [f"session   {data['session']}",
              f"plan      {data['plan']['name']} {json.dumps(data['plan']['params'])}",
              f"frames    {data['frames']} of {planned} planned"
              + (f", {data['frame_shape']} {data['dtype']}" if data["frame_shape"] else ""),
              f"steps     {data['steps_done']} of {total} done, {state}",
              f"created   {data['created']} (light-transport-studio {data['software_version']})"]
+    if data["missing_frames"]:
+        lines.append(f"MISSING   frame(s) {data['missing_frames']} are logged but not in the "
+                     "store")
+    if data["damaged_frames"]:
+        lines.append(f"DAMAGED   frame(s) {data['damaged_frames']}: their stored chunks changed "
+                     "since they were recorded")
     if "plan_error" in data:
         lines.append(f"warning   {data['plan_error']}")
     if "verify" in data:
@@ -94,30 +108,21 @@ def _info_text(data: dict[str, Any]) -> str:
 
 def session_resume(args: argparse.Namespace) -> int:
     reader = _open(args.path)
-    if reader.complete:
-        raise CommandError(f"{reader.path}: session is already complete "
-                           f"({reader.frames_written} frames)")
-    steps = _planned_steps(reader)
-    stored_fingerprint = reader.plan.get("fingerprint")
-    if stored_fingerprint is not None and stored_fingerprint != plan_fingerprint(steps):
-        raise CommandError(f"{reader.path}: plan {reader.plan.get('name')!r} now builds other "
-                           "steps than when the session started (was the software changed?); "
-                           "it cannot be resumed safely")
-    if reader.steps_done > len(steps):
-        raise CommandError(f"{reader.path}: {reader.steps_done} steps are logged but the plan "
-                           f"has only {len(steps)}")
     try:
         profile = parse_profile(reader.profile, f"{reader.path} (stored profile)")
     except ProfileError as exc:
         raise CommandError(str(exc)) from None
-    settings = {**DEFAULT_SETTINGS, **reader.settings}
-    capacity = dry_run(steps).captures
+    if reader.complete:
+        raise CommandError(f"{reader.path}: session is already complete "
+                           f"({reader.frames_written} frames)")
+    summary = _planned_summary(reader)
 
-    def reopen_writer() -> SessionWriter:
-        return SessionWriter.reopen(reader.path, capacity=capacity,
-                                    queue_size=int(settings["writer_queue_size"]))
+    def reopen():
+        try:
+            return resume_session(reader.path)
+        except AcquisitionError as exc:
+            raise CommandError(str(exc)) from None
 
-    result = run_into_session(reader.path, steps, reopen_writer, profile, settings,
-                              skip_steps=reader.steps_done)
+    result = run_acquisition(profile, summary.roles, reopen)
     emit(result, args.json, result_text)
     return 0 if result["complete"] else 1

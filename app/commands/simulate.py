@@ -1,10 +1,11 @@
 """``ltstudio simulate scan|calibration|bench``: sessions from the virtual FIRS rig.
 
-``scan`` and ``calibration`` run a plan (``sweep`` / ``calibration_captures``) on the virtual
-rig through the plan runner into a session, like ``ltstudio acquire``; the rig configuration
-goes into the stored profile (sim-camera settings), so ``ltstudio session resume`` rebuilds the
-same scene, and the ground truth into ``ground_truth.ply`` and the ``ground_truth`` attribute.
-``bench`` measures the renderer's speed.
+``scan`` and ``calibration`` run a plan (``sweep`` / ``calibration_captures``, the latter with
+its sheet probe, the same adaptive plan the calibration wizard runs) on the virtual rig through
+the plan runner into a session, like ``ltstudio acquire``; the rig configuration goes into the
+stored profile (sim-camera settings), so ``ltstudio session resume`` rebuilds the same scene,
+and the ground truth into ``ground_truth.ply`` and the ``ground_truth`` attribute. ``bench``
+measures the renderer's speed.
 """
 from __future__ import annotations
 
@@ -17,14 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
-from app.commands.acquire import (DEFAULT_SETTINGS, _load_profile, build_plan, profile_mapping,
-                                  result_text, run_into_session)
+from app.commands._arguments import parse_degrees, parse_resolution
+from app.commands.acquire import (_load_profile, build_spec, check_new_folder, open_acquisition,
+                                  profile_mapping, result_text, run_acquisition)
 from devices.errors import ProfileError
-from devices.sim.camera import ROOM_LIGHT_SOURCE
-from devices.plans.library import dry_run, plan_fingerprint
-from devices.plans.steps import step_roles
+from devices.plans.library import dry_run, make_plan
 from devices.profile import parse_profile
-from processing.io.session import SessionWriter
+from devices.sim.camera import ROOM_LIGHT_SOURCE
+from processing.io.session import open_session
 from processing.rig.description import RigError, load_rig
 from processing.rig.ground_truth import ground_truth_attributes, write_ground_truth_mesh
 from processing.rig.scene import ARTIFACTS, SceneSetup
@@ -86,36 +87,11 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 # --- argument checks -------------------------------------------------------------------------
 
-def parse_resolution(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise CommandError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
-    if not (16 <= width <= 8192 and 16 <= height <= 8192):
-        raise CommandError(f"--resolution {text!r}: width and height must be 16 … 8192")
-    return width, height
-
-
-def parse_degrees(text: str, option: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise CommandError(f"{option} {text!r}: expected degrees separated by commas") from None
-    if not values or not all(math.isfinite(v) for v in values):
-        raise CommandError(f"{option} {text!r}: expected at least one finite angle")
-    return [math.radians(v) for v in values]
-
-
 def _load_rig(path: Path | None) -> dict[str, Any]:
     try:
         return load_rig(path)
     except RigError as exc:
         raise CommandError(str(exc)) from None
-
-
-def _check_out(out: Path) -> None:
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise CommandError(f"{out}: already exists and is not an empty folder")
 
 
 # --- sessions --------------------------------------------------------------------------------
@@ -137,36 +113,22 @@ def rig_profile(camera_settings: dict[str, Any], sheet_count: int) -> dict[str, 
 
 def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: SceneSetup,
                    camera_settings: dict[str, Any], width: int, height: int, sheet_count: int,
-                   angles: list[float], plan_extra: dict[str, Any] | None = None
-                   ) -> dict[str, Any]:
-    """Run ``plan_name`` on the virtual rig into a new session with the ground truth.
-
-    ``plan_extra`` is stored with the plan record (e.g. the sheet probe that chose a range).
-    """
-    _check_out(out)
-    spec, steps = build_plan(plan_name, params)
+                   angles: list[float]) -> dict[str, Any]:
+    """Run ``plan_name`` on the virtual rig into a new session with the ground truth."""
+    check_new_folder(out)
+    spec = build_spec(plan_name, params)
     mapping = rig_profile(camera_settings, sheet_count)
     try:
         profile = parse_profile(mapping, "ltstudio simulate")
     except ProfileError as exc:
         raise CommandError(str(exc)) from None
-    summary = dry_run(steps)
-    plan_record = {**spec.to_json(), "fingerprint": plan_fingerprint(steps), **summary.to_json(),
-                   **(plan_extra or {})}
     truth = ground_truth_attributes(setup, width, height, angles_rad=angles,
                                     sheet_count=sheet_count,
                                     galvo_range_rad=tuple(math.radians(v) for v in GALVO_RANGE_DEG))
-
-    def create_writer() -> SessionWriter:
-        writer = SessionWriter.create(out, profile=mapping, plan=plan_record,
-                                      settings=DEFAULT_SETTINGS, capacity=summary.captures,
-                                      queue_size=DEFAULT_SETTINGS["writer_queue_size"])
-        write_ground_truth_mesh(out, setup)
-        writer.update_attributes({"ground_truth": truth})
-        return writer
-
     start = time.perf_counter()
-    result = run_into_session(out, steps, create_writer, profile, DEFAULT_SETTINGS, skip_steps=0)
+    result = run_acquisition(profile, dry_run(make_plan(spec)).roles, lambda: open_acquisition(
+        spec, mapping, folder=out, attributes={"ground_truth": truth},
+        prepare=lambda folder: write_ground_truth_mesh(folder, setup)))
     result["seconds_total"] = round(time.perf_counter() - start, 3)
     return result
 
@@ -205,46 +167,9 @@ def simulate_scan(args: argparse.Namespace) -> int:
     return 0 if result["complete"] else 1
 
 
-def probe_sheet_range_on_rig(profile, params: dict[str, Any], target_kind: str,
-                             probes: int) -> dict[str, Any]:
-    """Run the coarse sheet probe (plan ``calibration_sheet_probe``) into memory on the rig and
-    find the sheets crossing the target (`processing.calibration.sheet_range`) from the images
-    alone; returns the probe record (range, sheets seen per orientation, seconds)."""
-    from app.commands.acquire import connect_roles
-    from devices.errors import DeviceError
-    from devices.manager import DeviceManager
-    from devices.plans.runner import PlanRunner
-    from processing.calibration.errors import CalibrationError
-    from processing.calibration.sheet_range import probe_range_from_frames
-    from processing.calibration.targets import definition_from_rig_target
-    from processing.io.memory import MemorySink
-
-    start = time.perf_counter()
-    _, steps = build_plan("calibration_sheet_probe", {
-        "probes": probes, "sheet_count": params["sheet_count"],
-        "angles_rad": params["angles_rad"]})
-    sink = MemorySink()
-    manager = DeviceManager(profile)
-    try:
-        devices = connect_roles(manager, step_roles(steps))
-        outcome = PlanRunner(devices, sink).run(steps)
-    except DeviceError as exc:
-        raise CommandError(f"sheet probe stopped: {exc}") from None
-    finally:
-        manager.close_all()
-    if not outcome.completed:
-        raise CommandError("sheet probe cancelled: nothing recorded")
-    target = definition_from_rig_target(CalibrationTarget(kind=target_kind).to_json())
-    try:
-        found = probe_range_from_frames(sink.images, sink.metadata, target,
-                                        sheet_count=params["sheet_count"],
-                                        sheets_needed=params["sheets"])
-    except CalibrationError as exc:
-        raise CommandError(f"sheet probe: {exc}") from None
-    return {**found.to_json(), "seconds": round(time.perf_counter() - start, 3)}
-
-
 def simulate_calibration(args: argparse.Namespace) -> int:
+    from processing.calibration.targets import definition_from_rig_target
+
     width, height = parse_resolution(args.resolution)
     angles = parse_degrees(args.orientations, "--orientations")
     if not 1 <= args.sheets <= args.sheet_count:
@@ -254,9 +179,8 @@ def simulate_calibration(args: argparse.Namespace) -> int:
         raise CommandError(f"--probe-sheets must be at least 2, got {args.probe_sheets}")
     setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed,
                        target=CalibrationTarget(kind=args.target))
-    params = {"sheets": args.sheets, "sheet_count": args.sheet_count, "angles_rad": angles}
-    camera = _camera_settings(setup, width, height, target=args.target)
-    probe = None
+    params: dict[str, Any] = {"sheets": args.sheets, "sheet_count": args.sheet_count,
+                              "angles_rad": angles}
     if args.sheet_range:
         try:
             first, last = (int(v) for v in args.sheet_range.split(","))
@@ -264,17 +188,13 @@ def simulate_calibration(args: argparse.Namespace) -> int:
             raise CommandError(f"--sheet-range {args.sheet_range!r}: expected FIRST,LAST") \
                 from None
         params.update(first_sheet=first, last_sheet=last)
-    else:
-        _check_out(args.out)
-        try:
-            profile = parse_profile(rig_profile(camera, args.sheet_count), "ltstudio simulate")
-        except ProfileError as exc:
-            raise CommandError(str(exc)) from None
-        probe = probe_sheet_range_on_rig(profile, params, args.target, args.probe_sheets)
-        params.update(first_sheet=probe["first_sheet"], last_sheet=probe["last_sheet"])
+    else:       # the plan probes which sheets cross the target first, from its images
+        target = definition_from_rig_target(CalibrationTarget(kind=args.target).to_json())
+        params.update(probe_sheets=args.probe_sheets, target=target.to_json())
+    camera = _camera_settings(setup, width, height, target=args.target)
     result = run_simulation(args.out, "calibration_captures", params, setup, camera,
-                            width, height, args.sheet_count, angles,
-                            plan_extra={"sheet_probe": probe} if probe else None)
+                            width, height, args.sheet_count, angles)
+    probe = open_session(args.out).plan.get("sheet_probe")
     if probe:
         result["sheet_probe"] = probe
     emit(result, args.json, lambda d: result_text(d) + (

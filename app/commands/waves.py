@@ -9,6 +9,7 @@ import numpy as np
 
 from app.commands import CommandError, emit
 from devices.audio.engine import MultisineEngine, benchmark, render_offline
+from processing.io.atomic import WriteError, atomic_path, check_writable
 from processing.waves.actuators import ActuatorProfileError, load_actuator
 from processing.waves.frequencies import check_frequencies
 from processing.waves.synthesis import SynthesisPlan, plan_synthesis
@@ -83,6 +84,10 @@ def waves_render(args: argparse.Namespace) -> int:
     if changing != (args.at is not None):
         raise CommandError("--at and --then-alpha-x/--then-alpha-y go together")
     actuator = _actuator(args.actuator)
+    try:
+        check_writable(args.out)
+    except WriteError as exc:
+        raise CommandError(str(exc)) from None
     plan = _plan(args, args.alpha_x, args.alpha_y, actuator)
     plans = [plan]
     later = None
@@ -113,10 +118,10 @@ def waves_render(args: argparse.Namespace) -> int:
     np.clip(audio, -1.0, 1.0, out=audio)
     from scipy.io import wavfile
     try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        wavfile.write(args.out, args.samplerate, audio)
-    except OSError as exc:
-        raise CommandError(f"cannot write {args.out}: {exc}") from None
+        with atomic_path(args.out) as temporary:
+            wavfile.write(temporary, args.samplerate, audio)
+    except WriteError as exc:
+        raise CommandError(str(exc)) from None
     data: dict[str, Any] = {
         "out": str(args.out), "seconds": args.seconds, "samplerate": args.samplerate,
         "actuator": actuator.key, "terms": args.terms, "seed": args.seed,

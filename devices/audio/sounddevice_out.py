@@ -12,11 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from devices.audio.base import AudioOutBase
 from devices.base import BaseDevice
 from devices.errors import DeviceError, DeviceNotConnected
 from devices.protocols import RenderCallback
-from devices.audio.checks import play_silence_test
-from devices.validation import reject_unknown_settings
 
 log = logging.getLogger(__name__)
 
@@ -72,26 +71,20 @@ def list_output_devices() -> tuple[list[tuple[int, str]], str | None]:
     return outputs, None
 
 
-class SoundDeviceAudioOut(BaseDevice):
+class SoundDeviceAudioOut(AudioOutBase, BaseDevice):
     """PortAudio output stream whose callback calls ``render(out)`` for each block.
 
     ``url`` names the output device: ``"default"``, an index or a (part of a) device name.
     Settings: ``samplerate`` (default 48000), ``channels`` (default 2), ``latency``
-    (sounddevice's ``"low"``/``"high"`` or seconds; default ``"low"``).
+    (sounddevice's ``"low"``/``"high"`` or seconds; default ``"low"``), ``actuator`` (the
+    actuator profile the card drives, a key or a .toml file, for the Wave-synthesis tab).
     """
 
     plugin_name = "sounddevice-audio"
-    kind = "audio_out"
-    known_settings = frozenset({"samplerate", "channels", "latency"})
+    known_settings = frozenset({"samplerate", "channels", "latency", "actuator"})
 
     def __init__(self, url: str = "default", **settings: Any):
-        reject_unknown_settings(self.plugin_name, settings, self.known_settings)
         super().__init__(url, **settings)
-        self._samplerate = int(settings.get("samplerate", 48000))
-        self._channels = int(settings.get("channels", 2))
-        if self._samplerate < 1 or self._channels < 1:
-            raise ValueError(f"sounddevice-audio: samplerate and channels must be positive, got "
-                             f"{self._samplerate!r} Hz, {self._channels!r} channels")
         self._latency = settings.get("latency", "low")
         self._sd: Any = None
         self._device: int | str | None = None
@@ -125,20 +118,8 @@ class SoundDeviceAudioOut(BaseDevice):
         self._sd = None
 
     @property
-    def samplerate(self) -> int:
-        return self._samplerate
-
-    @property
-    def channels(self) -> int:
-        return self._channels
-
-    @property
     def running(self) -> bool:
         return self._stream is not None and self._stream.active
-
-    @property
-    def underflows(self) -> int:
-        return self._underflows
 
     def start(self, render: RenderCallback, blocksize: int = 256) -> None:
         """Open and start the output stream; ``render(out)`` fills each block in place."""
@@ -185,7 +166,3 @@ class SoundDeviceAudioOut(BaseDevice):
     def state(self) -> dict[str, Any]:
         return {"connected": self.connected, "running": self.running,
                 "underflows": self._underflows}
-
-    def self_test(self) -> dict[str, Any]:
-        """Play a few blocks of silence and check the render callback was called."""
-        return {"identify": self.identify(), **play_silence_test(self), "state": self.state()}

@@ -18,10 +18,12 @@ import cv2
 import numpy as np
 
 from devices.base import BaseDevice
+from devices.cameras.base import (CameraSettings, LoopStream, Roi, crop_to_roi,
+                                  positive_exposure)
 from devices.errors import DeviceDisconnected, DeviceError, DeviceNotConnected, DeviceProtocolError
 from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
-from devices.validation import reject_unknown_settings, require_finite, validate_roi
+from devices.validation import require_finite
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +40,7 @@ def capture_source(url: str) -> int | str:
     return int(text) if text.isdigit() else text
 
 
-class OpenCVCamera(BaseDevice):
+class OpenCVCamera(CameraSettings, LoopStream, BaseDevice):
     """Camera read through ``cv2.VideoCapture``.
 
     Settings: ``width``, ``height`` (capture size to request), ``exposure_s`` (set at connect,
@@ -51,7 +53,6 @@ class OpenCVCamera(BaseDevice):
     known_settings = frozenset({"width", "height", "exposure_s", "fps", "color"})
 
     def __init__(self, url: str = "0", **settings: Any):
-        reject_unknown_settings(self.plugin_name, settings, self.known_settings)
         super().__init__(url, **settings)
         self._requested_size = (settings.get("width"), settings.get("height"))
         self._requested_exposure = settings.get("exposure_s")
@@ -62,9 +63,6 @@ class OpenCVCamera(BaseDevice):
         self._color = bool(settings.get("color", False))
         self._capture: cv2.VideoCapture | None = None
         self._lock = threading.Lock()
-        self._shape = (0, 0)
-        self._exposure_s = 0.0
-        self._roi: tuple[int, int, int, int] | None = None
         self._frame_index = 0
         self._stream = WorkerThread("opencv-camera-stream")
 
@@ -90,7 +88,7 @@ class OpenCVCamera(BaseDevice):
         self._exposure_s = self._read_exposure_s()
         if self._requested_exposure is not None:
             try:
-                self._apply_exposure(self._requested_exposure)
+                self._exposure_s = self._apply_exposure(self._requested_exposure)
             except (DeviceError, ValueError):
                 self._release()
                 raise
@@ -124,8 +122,8 @@ class OpenCVCamera(BaseDevice):
 
     def state(self) -> dict[str, Any]:
         return {"connected": self.connected, "sensor_shape": list(self._shape),
-                "exposure_s": self._exposure_s, "roi": list(self._roi) if self._roi else None,
-                "frames": self._frame_index, "streaming": self.streaming}
+                **self._settings_state(), "frames": self._frame_index,
+                "streaming": self.streaming}
 
     def self_test(self) -> dict[str, Any]:
         frame = self.snap()
@@ -133,16 +131,8 @@ class OpenCVCamera(BaseDevice):
                 "frame_shape": list(frame.image.shape)}
 
     # -- settings ----------------------------------------------------------------------------
-    @property
-    def sensor_shape(self) -> tuple[int, int]:
-        return self._shape
-
-    @property
-    def exposure_s(self) -> float:
-        """Exposure last set (s); 0.0 when the device does not report it (auto exposure)."""
-        return self._exposure_s
-
-    def set_exposure(self, exposure_s: float) -> None:
+    # exposure_s: the exposure last set (s); 0.0 when the device does not report it (auto).
+    def _accept_exposure(self, exposure_s: float) -> float:
         """Switch to manual exposure of ``exposure_s`` seconds (V4L2 devices).
 
         Raises
@@ -152,12 +142,10 @@ class OpenCVCamera(BaseDevice):
             backends).
         """
         self._require_connected("set_exposure")
-        self._apply_exposure(exposure_s)
+        return self._apply_exposure(exposure_s)
 
-    def _apply_exposure(self, exposure_s: float) -> None:
-        exposure = require_finite("exposure_s", exposure_s)
-        if exposure <= 0:
-            raise ValueError(f"exposure_s must be positive, got {exposure_s!r}")
+    def _apply_exposure(self, exposure_s: float) -> float:
+        exposure = positive_exposure(self.plugin_name, exposure_s)
         units = exposure / V4L2_EXPOSURE_UNIT_S
         with self._lock:
             backend = self._capture.getBackendName() if self._capture is not None else "closed"
@@ -168,16 +156,12 @@ class OpenCVCamera(BaseDevice):
             raise DeviceProtocolError(
                 f"opencv-camera: {self.url!r} does not accept a manual exposure "
                 f"({backend} backend)", port=self.url, command=f"CAP_PROP_EXPOSURE={units:g}")
-        self._exposure_s = exposure
+        return exposure
 
-    @property
-    def roi(self) -> tuple[int, int, int, int] | None:
-        return self._roi
-
-    def set_roi(self, roi: tuple[int, int, int, int] | None) -> None:
-        """Crop frames to (x, y, width, height); checked against the capture size."""
+    def _accept_roi(self, roi: Roi | None) -> Roi | None:
+        """A crop (x, y, width, height) checked against the capture size (needs the device)."""
         self._require_connected("set_roi")
-        self._roi = validate_roi(roi, self._shape)
+        return super()._accept_roi(roi)
 
     # -- acquisition -------------------------------------------------------------------------
     def snap(self, timeout_s: float = 10.0) -> Frame:
@@ -192,10 +176,7 @@ class OpenCVCamera(BaseDevice):
                                      "(device unplugged, or end of the video)",
                                      port=self.url, command="read")
         roi = self._roi
-        image = self._convert(image)
-        if roi is not None:
-            x, y, width, height = roi
-            image = np.ascontiguousarray(image[y:y + height, x:x + width])
+        image = crop_to_roi(self._convert(image), roi)
         meta = FrameMetadata(frame_index=index, timestamp_s=time.time(),
                              exposure_s=self._exposure_s, roi=roi,
                              extra={"bit_depth": 8, "color": self._color})
@@ -208,40 +189,19 @@ class OpenCVCamera(BaseDevice):
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
         return gray.astype(np.uint16)
 
-    @property
-    def streaming(self) -> bool:
-        return self._stream.running
-
-    def start_stream(self, on_frame: Callable[[Frame], None],
-                     on_error: Callable[[DeviceError], None] | None = None) -> None:
-        """Call ``on_frame`` from a capture thread for every frame until `stop_stream`.
-
-        A failed read ends the stream; the error is logged and passed to ``on_error``.
-        """
-        self._require_connected("start_stream")
-        if self.streaming:
-            raise RuntimeError("opencv-camera is already streaming; call stop_stream() first")
-        self._stream.start(self._stream_loop, on_frame, on_error)
-
-    def stop_stream(self) -> None:
-        self._stream.stop()
-
     def _stream_loop(self, on_frame: Callable[[Frame], None],
                      on_error: Callable[[DeviceError], None] | None) -> None:
+        """Read frames at most at ``fps``; a failed read ends the stream (it is logged and
+        passed to ``on_error``)."""
         period = 0.0 if self._fps is None else 1.0 / self._fps
         deadline = time.monotonic()
         while not self._stream.stop_event.is_set():
             try:
                 frame = self.snap()
             except DeviceError as exc:
-                log.error("%s; stream stopped", exc)
-                if on_error is not None:
-                    on_error(exc)
+                self._frame_failed(exc, on_error, "stream stopped")
                 return
-            try:
-                on_frame(frame)
-            except Exception:  # a failing consumer must not kill the capture thread silently
-                log.exception("opencv-camera: frame callback failed")
+            self._deliver(on_frame, frame)
             deadline += period
             delay = deadline - time.monotonic()
             if delay > 0:

@@ -10,7 +10,6 @@ colour conversion and gamma.
 """
 from __future__ import annotations
 
-import logging
 import os
 import queue
 from collections.abc import Callable
@@ -21,13 +20,12 @@ import numpy as np
 import rawpy
 
 from devices.base import BaseDevice
+from devices.cameras.base import CameraSettings, LoopStream, Roi, crop_to_roi
 from devices.errors import (DeviceDisconnected, DeviceError, DeviceNotConnected,
                             DeviceProtocolError, DeviceTimeout)
 from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
-from devices.validation import reject_unknown_settings, require_finite, validate_roi
-
-log = logging.getLogger(__name__)
+from devices.validation import require_finite
 
 DEFAULT_EXTENSIONS = (".cr2", ".cr3", ".nef", ".arw", ".dng", ".raf", ".orf", ".rw2", ".pef")
 
@@ -74,7 +72,7 @@ def _libraw_reason(exc: Exception) -> str:
     return f"{type(exc).__name__}: {text}"
 
 
-class RawFolderCamera(BaseDevice):
+class RawFolderCamera(CameraSettings, LoopStream, BaseDevice):
     """Frames from the RAW files a tethered DSLR drops into the folder ``url``.
 
     Settings: ``extensions`` (default: common RAW formats), ``poll_interval_s`` (default 0.2),
@@ -92,7 +90,6 @@ class RawFolderCamera(BaseDevice):
     known_settings = frozenset({"extensions", "poll_interval_s", "width", "height"})
 
     def __init__(self, url: str = "", **settings: Any):
-        reject_unknown_settings(self.plugin_name, settings, self.known_settings)
         super().__init__(url, **settings)
         extensions = settings.get("extensions", DEFAULT_EXTENSIONS)
         if isinstance(extensions, str):
@@ -105,8 +102,6 @@ class RawFolderCamera(BaseDevice):
                              f"got {self._poll_s!r}")
         self.folder = Path(url).expanduser()
         self._shape = (int(settings.get("height", 0)), int(settings.get("width", 0)))
-        self._roi: tuple[int, int, int, int] | None = None
-        self._exposure_s = 0.0
         self._frame_index = 0
         self._files: queue.Queue[Path] = queue.Queue()
         self._folder_error: DeviceError | None = None
@@ -164,32 +159,20 @@ class RawFolderCamera(BaseDevice):
                 "last_error": None if self.last_error is None else str(self.last_error)}
 
     # -- settings ----------------------------------------------------------------------------
-    @property
-    def sensor_shape(self) -> tuple[int, int]:
-        """(rows, cols) of the half-size image; (0, 0) until known."""
-        return self._shape
-
-    @property
-    def exposure_s(self) -> float:
-        """EXIF exposure time of the last file (s); 0.0 before the first or when absent."""
-        return self._exposure_s
-
-    def set_exposure(self, exposure_s: float) -> None:
+    # sensor_shape is the half-size image, (0, 0) until known; exposure_s the EXIF exposure
+    # time of the last file (0.0 before the first or when absent).
+    def _accept_exposure(self, exposure_s: float) -> float:
         """Not possible: the exposure is set on the DSLR itself."""
         raise DeviceProtocolError("raw-folder-camera: set the exposure on the camera body; it is "
                                   "read from each file's EXIF data", port=self.url,
                                   command=f"set_exposure({exposure_s!r})")
 
-    @property
-    def roi(self) -> tuple[int, int, int, int] | None:
-        return self._roi
-
-    def set_roi(self, roi: tuple[int, int, int, int] | None) -> None:
-        """Crop frames to (x, y, width, height) in half-size pixels."""
+    def _accept_roi(self, roi: Roi | None) -> Roi | None:
+        """A crop (x, y, width, height) in half-size pixels, once the image size is known."""
         if roi is not None and self._shape == (0, 0):
             raise ValueError("raw-folder-camera: image size unknown before the first file; "
                              "set width and height in the profile to choose an ROI earlier")
-        self._roi = validate_roi(roi, self._shape)
+        return super()._accept_roi(roi)
 
     # -- acquisition -------------------------------------------------------------------------
     def snap(self, timeout_s: float = 10.0) -> Frame:
@@ -231,34 +214,17 @@ class RawFolderCamera(BaseDevice):
                 raise DeviceProtocolError(f"raw-folder-camera: ROI {roi} does not fit "
                                           f"{str(path)!r} ({image.shape[1]}×{image.shape[0]})",
                                           port=self.url)
-            image = np.ascontiguousarray(image[y:y + height, x:x + width])
+        image = crop_to_roi(image, roi)
         index, self._frame_index = self._frame_index, self._frame_index + 1
         meta = FrameMetadata(frame_index=index, timestamp_s=timestamp_s,
                              exposure_s=self._exposure_s, roi=roi,
                              extra={"file": str(path), **info})
         return Frame(image, meta)
 
-    @property
-    def streaming(self) -> bool:
-        return self._stream.running
-
-    def start_stream(self, on_frame: Callable[[Frame], None],
-                     on_error: Callable[[DeviceError], None] | None = None) -> None:
-        """Decode every new file on a thread and call ``on_frame`` with it, until `stop_stream`.
-
-        A file that cannot be decoded is logged and passed to ``on_error``; the stream goes on
-        with the next file.
-        """
-        self._require_connected("start_stream")
-        if self.streaming:
-            raise RuntimeError("raw-folder-camera is already streaming; call stop_stream() first")
-        self._stream.start(self._stream_loop, on_frame, on_error)
-
-    def stop_stream(self) -> None:
-        self._stream.stop()
-
     def _stream_loop(self, on_frame: Callable[[Frame], None],
                      on_error: Callable[[DeviceError], None] | None) -> None:
+        """Decode every new file; a file that cannot be decoded is logged and passed to
+        ``on_error``, and the stream goes on with the next file."""
         while not self._stream.stop_event.is_set():
             try:
                 path = self._files.get(timeout=min(self._poll_s, 0.1))
@@ -268,11 +234,6 @@ class RawFolderCamera(BaseDevice):
                 frame = self._decode(path)
             except DeviceError as exc:
                 self.last_error = exc
-                log.error("%s; going on with the next file", exc)
-                if on_error is not None:
-                    on_error(exc)
+                self._frame_failed(exc, on_error, "going on with the next file")
                 continue
-            try:
-                on_frame(frame)
-            except Exception:  # a failing consumer must not kill the decoding thread silently
-                log.exception("raw-folder-camera: frame callback failed")
+            self._deliver(on_frame, frame)

@@ -22,13 +22,14 @@ from typing import Any
 import numpy as np
 
 from devices.base import BaseDevice
+from devices.cameras.base import CameraSettings, crop_to_roi
 from devices.errors import DeviceNotConnected, DeviceProtocolError, DeviceTimeout
 from devices.protocols import Frame, FrameMetadata
-from devices.validation import reject_unknown_settings, require_finite, validate_roi
+from devices.validation import require_finite
 from devices.worker import PacedSnapStream, WorkerThread
 
 
-class ReplayCamera(PacedSnapStream, BaseDevice):
+class ReplayCamera(CameraSettings, PacedSnapStream, BaseDevice):
     """Frames of the session folder ``url``, replayed at ``fps`` (settings: ``fps`` default
     30, ``buffer_frames`` default 8, ``loop`` default false, ``first_frame`` default 0)."""
 
@@ -37,7 +38,6 @@ class ReplayCamera(PacedSnapStream, BaseDevice):
     known_settings = frozenset({"fps", "loop", "first_frame", "buffer_frames"})
 
     def __init__(self, url: str = "", **settings: Any):
-        reject_unknown_settings(self.plugin_name, settings, self.known_settings)
         super().__init__(url, **settings)
         self.fps = require_finite("fps", settings.get("fps", 30.0))
         if self.fps < 0:
@@ -59,9 +59,6 @@ class ReplayCamera(PacedSnapStream, BaseDevice):
         self._exposed = 0          # replay frames exposed so far (clock ticks used)
         self.folder = Path(url).expanduser()
         self._reader = None
-        self._shape = (0, 0)
-        self._roi: tuple[int, int, int, int] | None = None
-        self._exposure_s = 0.0
         self._next = 0
         self._frames_out = 0
         self._lock = threading.Lock()
@@ -104,27 +101,8 @@ class ReplayCamera(PacedSnapStream, BaseDevice):
                 "sensor_shape": list(self._shape), "streaming": self.streaming}
 
     # -- settings ----------------------------------------------------------------------------
-    @property
-    def sensor_shape(self) -> tuple[int, int]:
-        return self._shape
-
-    @property
-    def exposure_s(self) -> float:
-        return self._exposure_s
-
-    def set_exposure(self, exposure_s: float) -> None:
-        """Accepted and reported; the recorded frames keep the exposure they were taken with."""
-        value = require_finite("exposure_s", exposure_s)
-        if value <= 0:
-            raise ValueError(f"replay-camera: exposure_s must be positive, got {exposure_s!r}")
-        self._exposure_s = value
-
-    @property
-    def roi(self) -> tuple[int, int, int, int] | None:
-        return self._roi
-
-    def set_roi(self, roi: tuple[int, int, int, int] | None) -> None:
-        self._roi = validate_roi(roi, self._shape)
+    # A positive exposure is accepted and reported (`CameraSettings`); the recorded frames
+    # keep the exposure they were taken with.
 
     # -- acquisition -------------------------------------------------------------------------
     def start_stream(self, on_frame) -> None:
@@ -179,9 +157,7 @@ class ReplayCamera(PacedSnapStream, BaseDevice):
             except Exception as exc:      # a damaged store: name the frame
                 raise DeviceProtocolError(f"replay-camera: cannot read frame {index} of "
                                           f"{str(self.folder)!r}: {exc}", port=self.url) from None
-            if self._roi is not None:
-                x, y, width, height = self._roi
-                image = np.ascontiguousarray(image[y:y + height, x:x + width])
+            image = crop_to_roi(image, self._roi)
             meta = (self._records[index].get("metadata") or {}) if index < len(self._records) \
                 else {}
             number, self._frames_out = self._frames_out, self._frames_out + 1

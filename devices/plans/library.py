@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from devices.plans.steps import (
-    Capture, Checkpoint, DriveTone, Home, MoveTurntable, Plan, SetExposure, SetFilter, SetLaser,
-    SetLight, SetSheet, Step, Wait, step_to_json,
+    Capture, CaptureResult, Checkpoint, Decision, DriveTone, FilterResult, Home, MoveResult,
+    MoveTurntable, Plan, SetExposure, SetFilter, SetLaser, SetLight, SetSheet, Step, StepResult,
+    Wait, as_plan, step_to_json,
 )
 
 PlanFactory = Callable[..., Plan]
@@ -114,9 +115,12 @@ def make_plan(spec: PlanSpec | Mapping[str, Any]) -> Plan:
     return plan_factory(spec.name)(**spec.params)
 
 
-def plan_fingerprint(steps: Iterable[Step]) -> str:
-    """SHA-256 of the steps' canonical JSON: equal fingerprints mean the same plan."""
-    text = json.dumps([step_to_json(s) for s in steps], sort_keys=True, separators=(",", ":"))
+def plan_fingerprint(plan: Iterable[Step]) -> str:
+    """SHA-256 of the dry-run steps' canonical JSON: equal fingerprints mean the same plan
+    (for an adaptive plan: the same plan given the same stand-in readings)."""
+    steps = list_plan(plan)
+    text = json.dumps([step_to_json(s) for s in steps], sort_keys=True, separators=(",", ":"),
+                      default=str)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
@@ -188,63 +192,6 @@ def count(*, n: int, exposure_s: float | None = None, interval_s: float = 0.0) -
         yield Capture(label=f"frame {index}")
 
 
-@register_plan("calibration_captures")
-def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[float] | float = (0.0,),
-                         target_light: str = "room", exposure_s: float | None = None,
-                         first_sheet: int = 0, last_sheet: int | None = None) -> Plan:
-    """Captures for the scanner calibration (seed §3.4.2), per turntable angle: the target
-    under ``target_light`` with the laser off, then ``sheets`` sheets spread evenly over
-    ``first_sheet`` … ``last_sheet`` (default 0 … ``sheet_count`` − 1: choose the range that
-    crosses the target) with the light off and the laser on."""
-    sheets = _positive_int("sheets", sheets)
-    sheet_count = _positive_int("sheet_count", sheet_count)
-    last = sheet_count - 1 if last_sheet is None else last_sheet
-    if not (isinstance(first_sheet, int) and isinstance(last, int)
-            and 0 <= first_sheet <= last <= sheet_count - 1):
-        raise PlanError(f"parameters 'first_sheet' ({first_sheet!r}) and 'last_sheet' "
-                        f"({last_sheet!r}) must satisfy 0 ≤ first ≤ last ≤ {sheet_count - 1}")
-    if sheets > last - first_sheet + 1:
-        raise PlanError(f"parameter 'sheets' ({sheets}) exceeds the sheets in "
-                        f"{first_sheet} … {last} ({last - first_sheet + 1})")
-    if not isinstance(target_light, str) or not target_light:
-        raise PlanError(f"parameter 'target_light' must be a light source name, "
-                        f"got {target_light!r}")
-    angles = _angles(angles_rad)
-    exposure = _optional_exposure(exposure_s)
-    indices = ([first_sheet] if sheets == 1 else
-               [first_sheet + round(k * (last - first_sheet) / (sheets - 1))
-                for k in range(sheets)])
-    if exposure is not None:
-        yield SetExposure(exposure)
-    for angle_index, angle in enumerate(angles):
-        yield MoveTurntable(angle)
-        yield SetLaser(False)
-        yield SetLight(target_light)
-        yield Capture(label="target", metadata={"angle_index": angle_index, "role": "target"})
-        yield SetLight(None)
-        yield SetLaser(True)
-        for index in indices:
-            yield SetSheet(index)
-            yield Capture(label=f"sheet {index}",
-                          metadata={"angle_index": angle_index, "role": "sheet"})
-        yield SetLaser(False)
-        yield Checkpoint(f"angle {angle_index} done")
-
-
-@register_plan("calibration_sheet_probe")
-def calibration_sheet_probe(*, sheet_count: int, probes: int = 16,
-                            angles_rad: list[float] | float = (0.0,), target_light: str = "room",
-                            exposure_s: float | None = None) -> Plan:
-    """The coarse probe before the calibration captures: per angle the target (laser off) and
-    ``probes`` sheets spread over the whole sweep, to find the sheets that cross the target
-    (`processing.calibration.sheet_range`); same steps and metadata as `calibration_captures`."""
-    probes = _positive_int("probes", probes)
-    sheet_count = _positive_int("sheet_count", sheet_count)
-    yield from calibration_captures(sheets=min(max(probes, 2), sheet_count),
-                                    sheet_count=sheet_count, angles_rad=angles_rad,
-                                    target_light=target_light, exposure_s=exposure_s)
-
-
 # --- dry run ----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -268,24 +215,76 @@ class DeviceTiming:
 
 @dataclass(frozen=True)
 class PlanSummary:
-    """What a plan will do: its step count, captures and estimated duration."""
+    """What a plan will do: its steps, captures and estimated duration.
+
+    For a plan that adapts to its measurements the dry run feeds it stand-in readings;
+    ``estimate_notes`` then says which decisions were assumed (``counts_estimated``).
+    """
 
     steps: int
     captures: int
     estimated_s: float
     kinds: dict[str, int]
+    roles: tuple[str, ...] = ()
+    estimate_notes: tuple[str, ...] = ()
+
+    @property
+    def counts_estimated(self) -> bool:
+        return bool(self.estimate_notes)
 
     def to_json(self) -> dict[str, Any]:
         return {"steps": self.steps, "captures": self.captures,
-                "estimated_s": round(self.estimated_s, 3), "kinds": dict(self.kinds)}
+                "estimated_s": round(self.estimated_s, 3), "kinds": dict(self.kinds),
+                "counts_estimated": self.counts_estimated,
+                "estimate_notes": list(self.estimate_notes)}
+
+
+def dry_result(step: Step, captures_so_far: int) -> StepResult:
+    """The stand-in reading a dry run sends back for ``step`` (no image, commanded values)."""
+    if isinstance(step, Capture):
+        return CaptureResult(captures_so_far, {"label": step.label, **step.metadata}, dry=True)
+    if isinstance(step, MoveTurntable):
+        return MoveResult(step.angle_rad, step.angle_rad)
+    if isinstance(step, Home):
+        return MoveResult(0.0, 0.0)
+    if isinstance(step, SetFilter):
+        return FilterResult(step.role, step.wavelength_nm, step.wavelength_nm)
+    return None
+
+
+def list_plan(plan: Iterable[Step]) -> list[Step]:
+    """The steps of a plan as a dry run sees them (stand-in readings for adaptive plans)."""
+    generator = as_plan(plan)
+    steps: list[Step] = []
+    result: StepResult = None
+    captures = 0
+    try:
+        while True:
+            try:
+                step = generator.send(result)
+            except StopIteration:
+                return steps
+            steps.append(step)
+            result = dry_result(step, captures)
+            captures += isinstance(step, Capture)
+    finally:
+        generator.close()
 
 
 def dry_run(plan: Iterable[Step], timing: DeviceTiming = DeviceTiming()) -> PlanSummary:
-    """Count and time a plan without devices (the turntable is assumed to start at angle 0)."""
+    """Count and time a plan without devices (the turntable is assumed to start at angle 0).
+
+    An adaptive plan gets stand-in readings (`dry_result`) and decides from them as from a
+    model; the decisions it marks ``estimated`` are listed in ``estimate_notes``.
+    """
     kinds: Counter[str] = Counter()
+    roles: set[str] = set()
+    notes: list[str] = []
     angle, exposure, seconds = 0.0, timing.exposure_s, 0.0
-    for step in plan:
+    for step in list_plan(plan):
         kinds[step.kind] += 1
+        if step.role is not None:
+            roles.add(step.role)
         if isinstance(step, MoveTurntable):
             seconds += abs(step.angle_rad - angle) / timing.turntable_speed_rad_per_s
             seconds += timing.turntable_settle_s
@@ -298,6 +297,7 @@ def dry_run(plan: Iterable[Step], timing: DeviceTiming = DeviceTiming()) -> Plan
         elif isinstance(step, SetLaser):
             seconds += timing.laser_switch_s
         elif isinstance(step, SetFilter):
+            roles.add(step.role)
             seconds += timing.filter_settle_s
         elif isinstance(step, SetLight):
             seconds += timing.light_switch_s
@@ -309,8 +309,12 @@ def dry_run(plan: Iterable[Step], timing: DeviceTiming = DeviceTiming()) -> Plan
             seconds += step.seconds
         elif isinstance(step, DriveTone):
             seconds += timing.audio_ramp_s
+        elif isinstance(step, Decision) and step.estimated:
+            notes.append(f"{step.name}: assumed {json.dumps(step.value, sort_keys=True)} "
+                         "until measured")
     return PlanSummary(steps=sum(kinds.values()), captures=kinds["capture"],
-                       estimated_s=seconds, kinds=dict(kinds))
+                       estimated_s=seconds, kinds=dict(kinds), roles=tuple(sorted(roles)),
+                       estimate_notes=tuple(notes))
 
 
 @register_plan("actuator-characterisation")
@@ -345,3 +349,7 @@ def actuator_characterisation(*, start_hz: float, stop_hz: float, step_hz: float
         yield Capture(label=f"{frequency:g} Hz", metadata={
             "frequency_hz": frequency, "drive": float(drive), "channel": channel})
     yield DriveTone(channel, 0.0, 0.0)
+
+
+# Plans of their own modules register themselves on import.
+from devices.plans import calibration as _calibration_plans  # noqa: E402,F401

@@ -5,6 +5,13 @@ thread on the command line); `pause`, `resume` and `cancel` may be called from a
 take effect at the next step (a cancel also aborts a running move or filter change). Whatever
 happens, the run ends with the laser off, the turntable stopped and audio stopped, and with
 everything captured so far written to the session.
+
+A plan is a generator that receives each step's result (`devices.plans.steps.CaptureResult`,
+`MoveResult`, …), so it can decide its next steps from what it measured. To resume an
+interrupted run, the runner replays the session's step log into a fresh generator — feeding
+back the recorded frames and results, touching no device — until the log ends, checks that the
+plan yields the very steps that were logged, re-applies the device state they left, and
+continues on the devices (`devices.plans.replay.StepReplay`).
 """
 from __future__ import annotations
 
@@ -16,9 +23,12 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 from devices.errors import DeviceCancelled, DeviceNotConnected, DeviceTimeout
+from processing.cancellation import Cancelled
+from devices.plans.replay import StepReplay
 from devices.plans.steps import (
-    STATE_STEP_TYPES, Capture, Checkpoint, DriveTone, Home, MoveTurntable, SetExposure, SetFilter,
-    SetLaser, SetLight, SetSheet, Step, Wait, step_params, step_roles,
+    STATE_STEP_TYPES, STEP_TYPES, Capture, CaptureResult, Checkpoint, Decision, DriveTone,
+    FilterResult, Home, MoveResult, MoveTurntable, SetExposure, SetFilter, SetLaser, SetLight,
+    SetSheet, Step, StepResult, Wait, as_plan, result_to_json, step_params, step_roles,
 )
 from devices.protocols import Frame
 from devices.status import Status
@@ -41,9 +51,9 @@ class StepFinished:
 
 
 @dataclass(frozen=True)
-class Progress:
+class PlanProgress:
     done: int
-    total: int
+    total: int           # the plan's steps (its dry-run count while an adaptive plan runs)
 
 
 @dataclass(frozen=True)
@@ -63,7 +73,7 @@ class Resumed:
     step_index: int
 
 
-RunEvent = StepStarted | StepFinished | Progress | FrameCaptured | Paused | Resumed
+RunEvent = StepStarted | StepFinished | PlanProgress | FrameCaptured | Paused | Resumed
 EventCallback = Callable[[RunEvent], None]
 
 
@@ -94,8 +104,10 @@ class SessionSink(Protocol):
 
     def append_frame(self, image: Any, *, step_index: int, metadata: Mapping[str, Any]) -> int: ...
 
-    def log_step(self, step_index: int, kind: str,
-                 params: Mapping[str, Any] | None = None) -> None: ...
+    def log_step(self, step_index: int, kind: str, params: Mapping[str, Any] | None = None,
+                 result: Mapping[str, Any] | None = None) -> None: ...
+
+    def record_decision(self, name: str, value: Any) -> None: ...
 
     def finish(self, steps: int) -> None: ...
 
@@ -104,7 +116,7 @@ class SessionSink(Protocol):
     def close(self) -> None: ...
 
 
-class _Cancelled(Exception):
+class _Cancelled(Cancelled):
     """Internal: unwinds the run loop when the runner is cancelled."""
 
 
@@ -154,12 +166,14 @@ class PlanRunner:
         self._state: dict[str, Step] = {}
         self._frames = 0
         self._done = 0
+        self._current: Step | None = None
         self._emit: EventCallback = _ignore
-        self._executors: dict[type, Callable[[int, Any], None]] = {
+        self._executors: dict[type, Callable[[int, Any], StepResult]] = {
             MoveTurntable: self._move_turntable, Home: self._home, SetSheet: self._set_sheet,
             SetLaser: self._set_laser, SetFilter: self._set_filter, SetLight: self._set_light,
             SetExposure: self._set_exposure, DriveTone: self._drive_tone,
             Capture: self._capture, Wait: self._wait, Checkpoint: self._checkpoint,
+            Decision: self._decision,
         }
         self._tone_engine: Any = None
 
@@ -187,13 +201,25 @@ class PlanRunner:
 
     # running
 
-    def run(self, plan: Iterable[Step], *, skip_steps: int = 0,
-            on_event: EventCallback | None = None) -> RunOutcome:
-        """Execute ``plan``; with ``skip_steps=k`` continue an interrupted run at step k.
+    def run(self, plan: Iterable[Step], *, skip_steps: int = 0, replay: StepReplay | None = None,
+            total_steps: int | None = None, on_event: EventCallback | None = None) -> RunOutcome:
+        """Execute ``plan``; with ``replay`` continue an interrupted run after its logged steps.
 
-        The plan is listed first, so a bad plan fails before any device moves. Skipped steps
-        are not executed, but the last state they set (turntable angle, sheet, laser, filters,
-        light, exposure) is re-applied before step k.
+        Parameters
+        ----------
+        plan
+            A plan generator (it receives each step's result) or a list of steps. A list is
+            checked whole before any device moves; a generator's roles are checked step by
+            step (dry-run it first to check it whole).
+        replay
+            The logged steps of the interrupted run (`StepReplay.from_session`): they are fed
+            into the plan without touching a device, the last device state they set (turntable
+            angle, sheet, laser, filters, light, exposure) is re-applied, then the run goes on.
+        skip_steps
+            Shorthand for ``StepReplay.blind(skip_steps)``: skip the first steps without their
+            results (for plans that do not look at them).
+        total_steps
+            The plan's step count for progress events (default: a list's length, else grows).
 
         Returns
         -------
@@ -204,73 +230,147 @@ class PlanRunner:
         ------
         DeviceError
             A device failed; the devices are safe and the writer flushed and closed.
+        PlanReplayError
+            The plan no longer yields the logged steps (it cannot be resumed safely).
         """
         with self._lock:
             if self._running:
                 raise RuntimeError("this runner is already running a plan")
             self._running = True
-        self._state, self._frames, self._done = {}, 0, skip_steps
+        self._state, self._frames, self._done, self._current = {}, 0, 0, None
         self._emit = on_event or _ignore
         start = time.perf_counter()
-        steps: list[Step] = []
+        generator = None
+        total = total_steps
         try:
-            steps = self._checked_steps(plan, skip_steps)
-            status = self._execute(steps, skip_steps)
+            if isinstance(plan, (list, tuple)):
+                self._check_roles(plan)
+                total = len(plan) if total is None else total
+                if not 0 <= skip_steps <= len(plan):
+                    raise ValueError(f"skip_steps must be within 0 … {len(plan)}, "
+                                     f"got {skip_steps}")
+            if replay is None:
+                replay = StepReplay.blind(skip_steps)
+            elif skip_steps:
+                raise ValueError("give either replay or skip_steps, not both")
+            generator = as_plan(plan)
+            status = self._execute(generator, replay, total)
         except BaseException as exc:
-            if self._done < len(steps):
-                exc.add_note(f"while running step {self._done} ({steps[self._done].kind}) "
+            if self._current is not None:
+                exc.add_note(f"while running step {self._done} ({self._current.kind}) "
                              "of the plan")
+            self._close_plan(generator, exc)
             self._end_run(exc)
             raise
+        self._close_plan(generator, None)
         self._end_run(None)
-        return RunOutcome(status, self._done, len(steps), self._frames,
+        total_done = self._done if status == "completed" else max(total or 0, self._done)
+        return RunOutcome(status, self._done, total_done, self._frames,
                           time.perf_counter() - start)
 
-    def _checked_steps(self, plan: Iterable[Step], skip_steps: int) -> list[Step]:
-        steps = list(plan)
-        if not 0 <= skip_steps <= len(steps):
-            raise ValueError(f"skip_steps must be within 0 … {len(steps)}, got {skip_steps}")
-        missing = sorted(step_roles(steps) - set(self.devices))
+    def _check_roles(self, steps: Iterable[Step]) -> None:
+        missing = sorted(step_roles(list(steps)) - set(self.devices))
         if missing:
             raise DeviceNotConnected(f"the plan needs role(s) {', '.join(missing)}, "
                                      "which have no connected device")
-        return steps
 
-    def _execute(self, steps: list[Step], skip_steps: int) -> Literal["completed", "cancelled"]:
+    def _execute(self, generator, replay: StepReplay, total: int | None
+                 ) -> Literal["completed", "cancelled"]:
         try:
-            self._restore_state(steps[:skip_steps])
-            self._emit(Progress(self._done, len(steps)))
-            for index in range(skip_steps, len(steps)):
-                self._run_step(index, steps[index])
-                self._done = index + 1
-                self._emit(Progress(self._done, len(steps)))
+            result = self._replay(generator, replay)
+            if result is _ENDED:
+                raise ValueError(f"the plan ends after {self._done} steps but the log holds "
+                                 f"{len(replay)}: nothing is left to run")
+            self._emit(PlanProgress(self._done, max(total or 0, self._done)))
+            while True:
+                step = self._next_step(generator, result)
+                if step is None:
+                    break
+                self._current = step
+                if step.role is not None and step.role not in self.devices:
+                    self._check_roles([step])
+                result = self._run_step(self._done, step)
+                self._done += 1
+                self._current = None
+                total = max(total or 0, self._done)
+                self._emit(PlanProgress(self._done, total))
             if self.writer is not None:
-                self.writer.finish(len(steps))
+                self.writer.finish(self._done)
         except _Cancelled:
-            log.info("plan cancelled after %d of %d steps", self._done, len(steps))
+            log.info("plan cancelled after %d steps", self._done)
             return "cancelled"
         return "completed"
 
-    def _run_step(self, index: int, step: Step) -> None:
+    def _replay(self, generator, replay: StepReplay) -> StepResult | object:
+        """Feed the logged steps into the plan; re-apply the state they left on the devices."""
+        result: StepResult = None
+        replayed: list[Step] = []
+        for index in range(len(replay)):
+            step = self._next_step(generator, result)
+            if step is None:
+                return _ENDED
+            replay.check(index, step)
+            result = replay.result(index, step)
+            replayed.append(step)
+            self._done = index + 1
+        if replayed:
+            self._restore_state(replayed)
+        return result
+
+    def _next_step(self, generator, result: StepResult) -> Step | None:
+        """The plan's next step given the last result (None when the plan has ended)."""
+        try:
+            step = generator.send(result)
+        except StopIteration:
+            return None
+        except Exception as exc:
+            exc.add_note(f"the plan stopped itself after {self._done} steps")
+            raise
+        if not isinstance(step, STEP_TYPES):
+            raise TypeError(f"a plan yielded {step!r} after {self._done} steps; plans yield "
+                            "the steps of devices.plans.steps")
+        return step
+
+    def _run_step(self, index: int, step: Step) -> StepResult:
         self._pause_point(index)
         self._emit(StepStarted(index, step))
-        self._executors[type(step)](index, step)
+        result = self._executors[type(step)](index, step)
         if isinstance(step, STATE_STEP_TYPES):
             self._state[_state_key(step)] = step
         if self.writer is not None and not isinstance(step, Capture):
-            self.writer.log_step(index, step.kind, step_params(step))
+            self.writer.log_step(index, step.kind, step_params(step),
+                                 result=result_to_json(result))
         self._emit(StepFinished(index, step))
+        return result
 
     def _restore_state(self, skipped: list[Step]) -> None:
         last: dict[str, Step] = {}
         for step in skipped:
             if isinstance(step, STATE_STEP_TYPES):
                 last[_state_key(step)] = step
+        missing = sorted({s.role for s in last.values() if s.role is not None}
+                         - set(self.devices))
+        if missing:
+            raise DeviceNotConnected(f"resuming needs role(s) {', '.join(missing)}, "
+                                     "which have no connected device")
         for key in sorted(last, key=_RESTORE_ORDER.index):
             self._check_cancel()
             log.info("resume: re-applying %s", last[key])
             self._executors[type(last[key])](-1, last[key])
             self._state[key] = last[key]
+
+    @staticmethod
+    def _close_plan(generator, problem: BaseException | None) -> None:
+        """Close the plan generator so its ``finally`` blocks run; never mask ``problem``."""
+        if generator is None:
+            return
+        try:
+            generator.close()
+        except Exception as exc:  # a plan that fails while closing must not hide the cause
+            if problem is not None:
+                problem.add_note(f"also while closing the plan: {exc}")
+            else:
+                log.error("closing the plan failed: %s", exc)
 
     def _pause_point(self, index: int) -> None:
         self._check_cancel()
@@ -354,14 +454,16 @@ class PlanRunner:
             with self._lock:
                 self._active_status = None
 
-    def _move_turntable(self, index: int, step: MoveTurntable) -> None:
+    def _move_turntable(self, index: int, step: MoveTurntable) -> MoveResult:
         turntable = self.devices["turntable"]
         self._await(turntable.move_to(step.angle_rad), self.move_timeout_s,
                     f"turntable move to {step.angle_rad:.4f} rad", turntable)
+        return MoveResult(_reported(turntable, "angle_rad", step.angle_rad), step.angle_rad)
 
-    def _home(self, index: int, step: Home) -> None:
+    def _home(self, index: int, step: Home) -> MoveResult:
         turntable = self.devices["turntable"]
         self._await(turntable.home(), self.move_timeout_s, "turntable homing", turntable)
+        return MoveResult(_reported(turntable, "angle_rad", 0.0), 0.0)
 
     def _set_sheet(self, index: int, step: SetSheet) -> None:
         self.devices["sheet_projector"].set_sheet(step.index)
@@ -369,10 +471,12 @@ class PlanRunner:
     def _set_laser(self, index: int, step: SetLaser) -> None:
         self.devices["sheet_projector"].set_laser(step.on)
 
-    def _set_filter(self, index: int, step: SetFilter) -> None:
+    def _set_filter(self, index: int, step: SetFilter) -> FilterResult:
         device = self.devices[step.role]
         self._await(device.set_wavelength(step.wavelength_nm), self.filter_timeout_s,
                     f"{step.role} change to {step.wavelength_nm} nm", device)
+        return FilterResult(step.role, _reported(device, "wavelength_nm", step.wavelength_nm),
+                            step.wavelength_nm)
 
     def _set_light(self, index: int, step: SetLight) -> None:
         self.devices["light_selector"].select(step.source)
@@ -401,9 +505,9 @@ class PlanRunner:
         else:
             engine.set_terms(freqs, amps)
 
-    def _capture(self, index: int, step: Capture) -> None:
+    def _capture(self, index: int, step: Capture) -> CaptureResult:
         camera = self.devices["camera"]
-        if self.writer is not None and hasattr(camera, "set_frame_seed"):
+        if self.writer is not None and "seeded-frames" in getattr(camera, "capabilities", ()):
             # A simulated camera's noise then follows the session frame index, so a frame is
             # the same whether or not the run was interrupted and resumed before it.
             camera.set_frame_seed(self.writer.frames_written)
@@ -416,6 +520,7 @@ class PlanRunner:
             frame_index = self._frames
         self._frames += 1
         self._emit(FrameCaptured(frame_index, frame, index))
+        return CaptureResult(frame_index, metadata, frame.image)
 
     def _frame_metadata(self, step: Capture, frame: Frame) -> dict[str, Any]:
         meta = frame.meta
@@ -455,6 +560,24 @@ class PlanRunner:
     def _checkpoint(self, index: int, step: Checkpoint) -> None:
         if self.writer is not None:
             self.writer.flush()
+
+    def _decision(self, index: int, step: Decision) -> None:
+        log.info("plan decided %s = %s", step.name, step.value)
+        if self.writer is not None:
+            self.writer.record_decision(step.name, step.value)
+
+
+_ENDED = object()
+
+
+def _reported(device: Any, attribute: str, commanded: float) -> float:
+    """What the device reports after a step (the commanded value if it cannot say)."""
+    value = getattr(device, attribute, commanded)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return float(commanded)
+    return value if value == value else float(commanded)      # NaN: the device does not know
 
 
 def _ignore(event: RunEvent) -> None:

@@ -1,15 +1,30 @@
-"""The typed steps a plan yields.
+"""The typed steps a plan yields, and the results it receives back.
 
 A plan is a generator function that yields these frozen dataclasses; the plan runner executes
-them on devices, `devices.plans.library.dry_run` counts and times them without devices. Angles
-are radians, wavelengths nanometres, times seconds.
+them on devices, `devices.plans.library.dry_run` counts and times them without devices. Each
+``yield`` evaluates to the step's result (bluesky's ``reading = yield from read(det)``): a
+`CaptureResult` for a capture (its frame and metadata), a `MoveResult` for a turntable move
+(where the turntable reports it arrived), a `FilterResult` for a filter change, ``None`` for the
+others — so a plan can decide its next steps from what it measured::
+
+    probe = yield Capture("probe")
+    if probe.dry:                       # a dry run: no image, decide from a model or bounds
+        ...
+    elif probe.image.mean() > 1000:
+        yield SetExposure(0.005)
+
+A plan records what it decided with a `Decision` step: the runner logs it and stores it in the
+session, and a resumed run is checked to decide the same. Angles are radians, wavelengths
+nanometres, times seconds.
 """
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Callable, Generator, Iterable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
+
+import numpy as np
 
 FilterRole = Literal["light_filter", "camera_filter"]
 FILTER_ROLES: tuple[str, ...] = ("light_filter", "camera_filter")
@@ -141,12 +156,39 @@ class Checkpoint:
     role: ClassVar[str | None] = None
 
 
+@dataclass(frozen=True)
+class Decision:
+    """What the plan decided from its measurements (e.g. the sheet range a probe found).
+
+    No device acts on it. The runner logs it, stores ``value`` (JSON) in the session's plan
+    record under ``name``, and on resume checks that the replayed plan decides the same.
+    ``estimated`` marks a decision taken in a dry run from stand-in readings: the steps after
+    it (their count, their time) are then an estimate.
+    """
+
+    name: str
+    value: Any = None
+    estimated: bool = False
+    kind: ClassVar[str] = "decision"
+    role: ClassVar[str | None] = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"Decision name must be a non-empty string, got {self.name!r}")
+
+
+class PlanAborted(Exception):
+    """A plan stopped itself: what it measured does not allow it to go on (the message says
+    what and what to do). The frames so far stay in the session."""
+
+
 Step = (MoveTurntable | Home | SetSheet | SetLaser | SetFilter | SetLight | SetExposure
-        | DriveTone | Capture | Wait | Checkpoint)
-Plan = Iterator[Step]
+        | DriveTone | Capture | Wait | Checkpoint | Decision)
+#: A plan: a generator of steps that receives each step's result (`StepResult`) back.
+Plan = Generator[Step, Any, None]
 
 STEP_TYPES: tuple[type, ...] = (MoveTurntable, Home, SetSheet, SetLaser, SetFilter, SetLight,
-                                SetExposure, DriveTone, Capture, Wait, Checkpoint)
+                                SetExposure, DriveTone, Capture, Wait, Checkpoint, Decision)
 
 #: Steps whose effect lasts (the device state a resumed plan must re-establish).
 STATE_STEP_TYPES: tuple[type, ...] = (MoveTurntable, Home, SetSheet, SetLaser, SetFilter,
@@ -166,3 +208,71 @@ def step_to_json(step: Step) -> dict[str, Any]:
 def step_roles(steps: list[Step]) -> set[str]:
     """Device roles a list of steps needs."""
     return {step.role for step in steps if step.role is not None}
+
+
+# --- results sent back into the plan ------------------------------------------------------------
+
+class CaptureResult:
+    """What a `Capture` gives back: the frame's session index, its metadata and its image.
+
+    In a dry run ``dry`` is true and ``image`` is ``None``. When a resumed run replays a logged
+    capture, the image is read from the session store only if the plan looks at it.
+    """
+
+    __slots__ = ("frame_index", "metadata", "dry", "replayed", "_image", "_load")
+
+    def __init__(self, frame_index: int, metadata: dict[str, Any],
+                 image: np.ndarray | None = None, *, load: Callable[[], np.ndarray] | None = None,
+                 dry: bool = False, replayed: bool = False):
+        self.frame_index = int(frame_index)
+        self.metadata = dict(metadata)
+        self.dry = dry
+        self.replayed = replayed
+        self._image = image
+        self._load = load
+
+    @property
+    def image(self) -> np.ndarray | None:
+        if self._image is None and self._load is not None:
+            self._image = self._load()
+        return self._image
+
+    def __repr__(self) -> str:
+        how = " dry" if self.dry else " replayed" if self.replayed else ""
+        return f"CaptureResult(frame {self.frame_index}{how})"
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """Where the turntable reports it is after a `MoveTurntable` or `Home` (radians)."""
+
+    angle_rad: float
+    commanded_rad: float
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """The wavelength a filter reports after a `SetFilter` (a wheel may pick its nearest filter)."""
+
+    role: str
+    wavelength_nm: float
+    commanded_nm: float
+
+
+StepResult = CaptureResult | MoveResult | FilterResult | None
+
+
+def result_to_json(result: StepResult) -> dict[str, Any] | None:
+    """What the step log keeps of a move's or filter's result (captures log their own line)."""
+    if isinstance(result, MoveResult):
+        return {"angle_rad": result.angle_rad}
+    if isinstance(result, FilterResult):
+        return {"wavelength_nm": result.wavelength_nm}
+    return None
+
+
+def as_plan(plan: Iterable[Step]) -> Plan:
+    """A generator plan from any iterable of steps (a list of steps ignores the results)."""
+    if isinstance(plan, Generator):
+        return plan
+    return (step for step in plan)

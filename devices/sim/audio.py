@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from devices.audio.checks import play_silence_test
+from devices.audio.base import AudioOutBase
 from devices.protocols import RenderCallback
 from devices.worker import WorkerThread
 from devices.sim.scene import SceneDevice
@@ -22,29 +22,33 @@ from devices.validation import require_finite
 log = logging.getLogger(__name__)
 
 
-class SimAudioOut(SceneDevice):
+class SimAudioOut(AudioOutBase, SceneDevice):
     """Audio output that calls ``render(out)`` once per block, paced by the wall clock.
 
     Settings: ``samplerate`` (default 48000), ``channels`` (default 2), ``history_s``
-    (seconds kept for `recent_samples`, default 2).
+    (seconds kept for `recent_samples`, default 2), ``latency_s`` (the output buffer of the
+    card it stands in for, default 0.05 s, at least one block), ``actuator`` (the actuator
+    profile this output drives, for the Wave-synthesis tab; default: none named).
 
-    Block ``k`` must be rendered before ``start + (k + 1) · blocksize / samplerate``, the time a
-    sound card with one block of buffering would need it; a later block counts as an underflow
-    and the schedule restarts from that moment (the card would have played silence).
+    Like a sound card's output buffer, the sink renders each block ``latency_s`` before it
+    plays: block ``k`` is asked for at ``start + k · blocksize / samplerate`` and must be done
+    by ``start + latency_s + k · blocksize / samplerate``; a later block counts as an underflow
+    and playback resumes from that moment (the card would have played silence). With one block
+    of buffering instead, every late wake-up of the sink's own thread — a GIL switch interval
+    (5 ms) or a scheduler delay on a busy machine, longer than a 256-frame block at 48 kHz —
+    was counted although the render callback kept up.
     """
 
     plugin_name = "sim-audio"
-    kind = "audio_out"
-    known_settings = frozenset({"samplerate", "channels", "history_s"})
+    known_settings = frozenset({"samplerate", "channels", "history_s", "latency_s",
+                                "actuator"})
 
     def __init__(self, url: str = "sim://ripple-tank", **settings: Any):
         super().__init__(url, **settings)
-        self._samplerate = int(settings.get("samplerate", 48000))
-        self._channels = int(settings.get("channels", 2))
-        if self._samplerate < 1 or self._channels < 1:
-            raise ValueError(f"sim-audio: samplerate and channels must be positive, got "
-                             f"{self._samplerate!r} Hz, {self._channels!r} channels")
         history_s = require_finite("history_s", settings.get("history_s", 2.0))
+        self._latency_s = require_finite("latency_s", settings.get("latency_s", 0.05))
+        if self._latency_s < 0:
+            raise ValueError(f"sim-audio: latency_s must be >= 0 s, got {self._latency_s!r}")
         self._history = np.zeros((max(int(history_s * self._samplerate), 1), self._channels),
                                  dtype=np.float32)
         self._history_lock = threading.Lock()
@@ -73,20 +77,8 @@ class SimAudioOut(SceneDevice):
         return len(self._history)
 
     @property
-    def samplerate(self) -> int:
-        return self._samplerate
-
-    @property
-    def channels(self) -> int:
-        return self._channels
-
-    @property
     def running(self) -> bool:
         return self._worker.running
-
-    @property
-    def underflows(self) -> int:
-        return self._underflows
 
     @property
     def frames_rendered(self) -> int:
@@ -117,7 +109,8 @@ class SimAudioOut(SceneDevice):
     def _run(self, render: RenderCallback, blocksize: int) -> None:
         block = np.zeros((blocksize, self._channels), dtype=np.float32)
         period = blocksize / self._samplerate
-        deadline = time.monotonic() + period
+        ahead = max(self._latency_s, period)     # how long a block waits in the buffer
+        deadline = time.monotonic() + ahead      # when the card starts playing this block
         while not self._worker.stop_event.is_set():
             block.fill(0.0)
             try:
@@ -131,9 +124,9 @@ class SimAudioOut(SceneDevice):
             if now > deadline:
                 self._underflows += 1
                 deadline = now
-            else:
-                self._worker.stop_event.wait(deadline - now)
             deadline += period
+            if deadline - ahead > now:           # room in the buffer for the next block then
+                self._worker.stop_event.wait(deadline - ahead - now)
 
     def _store(self, block: np.ndarray) -> None:
         size = len(self._history)
@@ -164,10 +157,6 @@ class SimAudioOut(SceneDevice):
 
     def identify(self) -> str:
         return f"Simulated audio out, {self._channels} ch at {self._samplerate} Hz ({self.url})"
-
-    def self_test(self) -> dict[str, Any]:
-        """Play a few blocks of silence and check the render callback was called."""
-        return {"identify": self.identify(), **play_silence_test(self), "state": self.state()}
 
     def state(self) -> dict[str, Any]:
         return {"connected": self.connected, "running": self.running,

@@ -29,9 +29,10 @@ from typing import Any
 
 import numpy as np
 
+from devices.cameras.base import CameraSettings, crop_to_roi
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import SceneDevice, SceneSnapshot, setup_from_settings
-from devices.validation import require_finite, validate_roi
+from devices.validation import require_finite
 from devices.worker import PacedSnapStream, WorkerThread
 from processing.optics.sensor import SUPPORTED_BIT_DEPTHS, SensorModel
 from processing.rig.render import shared_renderer
@@ -75,7 +76,7 @@ def black_level(bit_depth: int) -> int:
     return SensorModel(bit_depth=bit_depth).black_dn
 
 
-class SimCamera(PacedSnapStream, SceneDevice):
+class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
     """Simulated camera of the virtual rig.
 
     Settings: ``width``, ``height`` (sensor, default 640 × 480), ``bit_depth`` (12 or 14),
@@ -86,6 +87,8 @@ class SimCamera(PacedSnapStream, SceneDevice):
 
     plugin_name = "sim-camera"
     kind = "camera"
+    #: the virtual rig's camera: its scene can be configured, its noise seeded per frame
+    capabilities = frozenset({"virtual-rig", "seeded-frames"})
     known_settings = frozenset({"width", "height", "bit_depth", "exposure_s", "roi", "seed",
                                 "fps"}) | SCENE_SETTINGS
 
@@ -109,38 +112,18 @@ class SimCamera(PacedSnapStream, SceneDevice):
         if self.fps <= 0:
             raise ValueError(f"sim-camera: fps must be positive, got {self.fps!r}")
         self._lock = threading.Lock()
-        self._exposure_s = 0.01
         self.set_exposure(settings.get("exposure_s", 0.01))
-        self._roi: tuple[int, int, int, int] | None = None
         self.set_roi(settings.get("roi"))
         self._frame_index = 0
         self._next_frame_seed = 0
         self._stream = WorkerThread("sim-camera-stream")
 
     # -- settings ----------------------------------------------------------------------------
-    @property
-    def sensor_shape(self) -> tuple[int, int]:
-        return self._shape
-
-    @property
-    def exposure_s(self) -> float:
-        return self._exposure_s
-
-    def set_exposure(self, exposure_s: float) -> None:
+    def _accept_exposure(self, exposure_s: float) -> float:
         exposure = require_finite("exposure_s", exposure_s)
         if not 0.0 < exposure <= 60.0:
             raise ValueError(f"exposure_s must be in (0, 60] s, got {exposure_s!r}")
-        with self._lock:
-            self._exposure_s = exposure
-
-    @property
-    def roi(self) -> tuple[int, int, int, int] | None:
-        return self._roi
-
-    def set_roi(self, roi: tuple[int, int, int, int] | None) -> None:
-        checked = validate_roi(roi, self._shape)
-        with self._lock:
-            self._roi = checked
+        return exposure
 
     def set_frame_seed(self, frame_seed: int) -> None:
         """Seed the noise of the next frame with ``frame_seed`` (the following get +1, +2, …)."""
@@ -165,9 +148,8 @@ class SimCamera(PacedSnapStream, SceneDevice):
         return f"Simulated camera {cols}×{rows}, {self.bit_depth}-bit ({self.url})"
 
     def state(self) -> dict[str, Any]:
-        return {"connected": self.connected, "exposure_s": self._exposure_s,
-                "roi": list(self._roi) if self._roi else None, "frames": self._frame_index,
-                "streaming": self.streaming}
+        return {"connected": self.connected, **self._settings_state(),
+                "frames": self._frame_index, "streaming": self.streaming}
 
     def self_test(self) -> dict[str, Any]:
         frame = self.snap()
@@ -186,9 +168,7 @@ class SimCamera(PacedSnapStream, SceneDevice):
         snapshot = self.scene.snapshot()
         image = render_frame(snapshot, self._shape, exposure_s, frame_seed,
                              bit_depth=self.bit_depth, seed=self.seed)
-        if roi is not None:
-            x, y, width, height = roi
-            image = np.ascontiguousarray(image[y:y + height, x:x + width])
+        image = crop_to_roi(image, roi)
         meta = FrameMetadata(
             frame_index=index, timestamp_s=time.time(), exposure_s=exposure_s, roi=roi,
             extra={"sheet": snapshot.sheet, "turntable_angle_rad": snapshot.turntable_angle_rad,

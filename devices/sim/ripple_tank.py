@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from devices.cameras.base import CameraSettings, crop_to_roi
 from devices.protocols import Frame, FrameMetadata
 from devices.sim.scene import RigScene, SceneDevice, get_scene
-from devices.validation import require_finite, validate_roi
+from devices.validation import require_finite
 from devices.worker import PacedSnapStream, WorkerThread
 from processing.waves.actuators import ActuatorProfileError, ResonanceModel, load_actuator
 from processing.waves.physics import wave_number
@@ -110,7 +111,7 @@ def get_tank(url: str) -> RippleTank:
         return tank
 
 
-class SimSpotCamera(PacedSnapStream, SceneDevice):
+class SimSpotCamera(CameraSettings, PacedSnapStream, SceneDevice):
     """Camera looking at a screen that catches a laser beam reflected off the ripple tank.
 
     Settings: ``width``, ``height`` (default 320 × 240), ``exposure_s`` (default 0.2),
@@ -144,9 +145,8 @@ class SimSpotCamera(PacedSnapStream, SceneDevice):
                              "fps must be positive")
         self.seed = int(settings.get("seed", 0))
         self._lock = threading.Lock()
-        self._exposure_s = 0.2
         self.set_exposure(settings.get("exposure_s", 0.2))
-        self._roi = validate_roi(settings.get("roi"), self._shape)
+        self.set_roi(settings.get("roi"))
         self._frame_index = 0
         self._tank: RippleTank | None = None
         self._response: ResonanceModel | None = None
@@ -174,27 +174,12 @@ class SimSpotCamera(PacedSnapStream, SceneDevice):
         super()._close()
 
     # -- settings ----------------------------------------------------------------------------
-    @property
-    def sensor_shape(self) -> tuple[int, int]:
-        return self._shape
-
-    @property
-    def exposure_s(self) -> float:
-        return self._exposure_s
-
-    def set_exposure(self, exposure_s: float) -> None:
+    def _accept_exposure(self, exposure_s: float) -> float:
         exposure = require_finite("exposure_s", exposure_s)
         if not 0.001 <= exposure <= 1.0:
             raise ValueError(f"exposure_s must be within 0.001 … 1 s (the drive history), "
                              f"got {exposure_s!r}")
-        self._exposure_s = exposure
-
-    @property
-    def roi(self) -> tuple[int, int, int, int] | None:
-        return self._roi
-
-    def set_roi(self, roi: tuple[int, int, int, int] | None) -> None:
-        self._roi = validate_roi(roi, self._shape)
+        return exposure
 
     @property
     def geometry(self) -> dict[str, float]:
@@ -208,9 +193,9 @@ class SimSpotCamera(PacedSnapStream, SceneDevice):
                 f"{self.actuator_name!r} ({self.url})")
 
     def state(self) -> dict[str, Any]:
-        return {"connected": self.connected, "exposure_s": self._exposure_s,
-                "roi": list(self._roi) if self._roi else None, "frames": self._frame_index,
-                "streaming": self.streaming, "driven": bool(self._tank and self._tank.source)}
+        return {"connected": self.connected, **self._settings_state(),
+                "frames": self._frame_index, "streaming": self.streaming,
+                "driven": bool(self._tank and self._tank.source)}
 
     def self_test(self) -> dict[str, Any]:
         frame = self.snap()
@@ -240,9 +225,7 @@ class SimSpotCamera(PacedSnapStream, SceneDevice):
         exposure, roi = self._exposure_s, self._roi
         delta_x, delta_y = self.spot_angles(exposure)
         image = self._render(delta_x, delta_y, exposure, index)
-        if roi is not None:
-            x, y, w, h = roi
-            image = np.ascontiguousarray(image[y:y + h, x:x + w])
+        image = crop_to_roi(image, roi)
         meta = FrameMetadata(frame_index=index, timestamp_s=time.time(), exposure_s=exposure,
                              roi=roi, extra={**self.geometry, "bit_depth": self.bit_depth,
                                              "driven": self._tank.source is not None})

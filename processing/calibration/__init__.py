@@ -7,6 +7,11 @@
 - `sheets`: laser-line detection and the sheet model z = f(x, y, t) (Eq. 3.3–3.4)
 - `triangulation`: ray/sheet intersection, the cubic of Eq. 3.5/3.6, whole frames at once
 - `baseline`: pinhole camera and planar sheets, for comparison
+- `captures`: the calibration captures per orientation, grouped from session records or an
+  in-memory run
+- `sheet_range`: the sheets that cross the target, from a coarse probe
+- `scanner_fit`: the fit of viewing rays and sheets from the captures, stage by stage
+- `session_fit`: a recorded session fitted into a calibration file, and its report
 - `calibration_file`: the ``.npz`` calibration file
 """
 from processing.calibration.errors import CalibrationError

@@ -18,8 +18,13 @@ from processing.calibration.rays import RayField
 
 
 @dataclass(frozen=True)
-class PinholeCamera:
-    """K, distortion (k1 k2 p1 p2 k3), world → camera rotation R and translation t; RMS px."""
+class PinholeFit:
+    """A pinhole camera fitted by OpenCV: K, distortion (k1 k2 p1 p2 k3), world → camera
+    rotation R and translation t, and the reprojection RMS (px) of the fit.
+
+    (The rig's true camera, with its pose in the rig's own terms, is
+    `processing.optics.camera.PinholeCamera`.)
+    """
 
     camera_matrix: np.ndarray
     dist: np.ndarray
@@ -35,7 +40,7 @@ class PinholeCamera:
 def fit_pinhole_camera(pixels: Sequence[np.ndarray], world: Sequence[np.ndarray],
                        image_size: tuple[int, int], *,
                        camera_matrix: np.ndarray | None = None,
-                       dist: np.ndarray | None = None) -> PinholeCamera:
+                       dist: np.ndarray | None = None) -> PinholeFit:
     """Fit a pinhole camera to pixel ↔ world correspondences of every target orientation.
 
     With ``camera_matrix`` (and ``dist``) from `intrinsics.calibrate_intrinsics` only the pose
@@ -68,11 +73,11 @@ def fit_pinhole_camera(pixels: Sequence[np.ndarray], world: Sequence[np.ndarray]
         projected, _ = cv2.projectPoints(xyz, rvec, tvec, k, d)
         rms = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - uv) ** 2, axis=1))))
     rotation, _ = cv2.Rodrigues(rvec)
-    return PinholeCamera(np.asarray(k, np.float64), np.asarray(d, np.float64).ravel()[:5],
+    return PinholeFit(np.asarray(k, np.float64), np.asarray(d, np.float64).ravel()[:5],
                          rotation, np.asarray(tvec, np.float64).ravel(), float(rms))
 
 
-def pinhole_ray_field(camera: PinholeCamera, shape: tuple[int, int]) -> RayField:
+def pinhole_ray_field(camera: PinholeFit, shape: tuple[int, int]) -> RayField:
     """Rays of every pixel of a ``(V, U)`` frame: origin the camera centre, unit direction."""
     height, width = shape
     vv, uu = np.mgrid[0:height, 0:width].astype(np.float64)

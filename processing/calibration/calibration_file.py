@@ -1,6 +1,6 @@
 """The scanner calibration file (``.npz``): rays, sheet model, volume, metadata.
 
-Arrays (``np.load(path, allow_pickle=False)`` reads them):
+Arrays (`processing.io.files.read_npz_arrays` reads them; never unpickles):
 
 =====================  ==========================  =========================================
 key                    shape, dtype                meaning
@@ -40,8 +40,13 @@ from processing.calibration.errors import CalibrationError
 from processing.calibration.rays import RayField
 from processing.calibration.sheets import SheetModel
 from processing.io.atomic import atomic_path
+from processing.io.files import one_line, read_npz_arrays
 
 FORMAT_VERSION = 1
+#: Largest total degree x^ix·y^iy of a sheet term (the triangulation solves up to a cubic)
+#: and largest degree in t of a calibration file's sheet model.
+MAX_SHEET_DEGREE = 3
+MAX_SHEET_T_DEGREE = 6
 _KEYS = ("format_version", "ray_origin", "ray_direction", "ray_residual_mm",
          "sheet_exponents", "sheet_coefficients", "volume_bounds_mm", "metadata_json")
 
@@ -119,32 +124,45 @@ def _check_arrays(arrays: dict[str, np.ndarray], source: str,
         raise CalibrationError(f"{source}: not a scanner calibration: missing field(s) "
                                f"{', '.join(missing)}")
     version = arrays["format_version"]
-    if version.shape != () or int(version) != FORMAT_VERSION:
-        raise bad("format_version", f"{FORMAT_VERSION}", version.tolist())
+    if version.shape != () or version.dtype.kind not in "iu" \
+            or int(version) != FORMAT_VERSION:
+        raise bad("format_version", f"{FORMAT_VERSION}", f"{version.dtype} {version.tolist()}")
     for key in ("ray_origin", "ray_direction", "ray_residual_mm", "sheet_coefficients",
                 "volume_bounds_mm"):
         if arrays[key].dtype != np.float64:
             raise bad(key, "float64", arrays[key].dtype)
     origin = arrays["ray_origin"]
-    if origin.ndim != 3 or origin.shape[2] != 3:
-        raise bad("ray_origin", "shape (V, U, 3)", origin.shape)
+    if origin.ndim != 3 or origin.shape[2] != 3 or 0 in origin.shape:
+        raise bad("ray_origin", "shape (V, U, 3), V and U ≥ 1", origin.shape)
     if arrays["ray_direction"].shape != origin.shape:
         raise bad("ray_direction", f"shape {origin.shape}", arrays["ray_direction"].shape)
     if arrays["ray_residual_mm"].shape != origin.shape[:2]:
         raise bad("ray_residual_mm", f"shape {origin.shape[:2]}", arrays["ray_residual_mm"].shape)
-    norms = np.linalg.norm(arrays["ray_direction"], axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):   # a damaged file may hold anything
+        norms = np.linalg.norm(arrays["ray_direction"], axis=-1)
     finite = np.isfinite(norms)
     if finite.any() and np.abs(norms[finite] - 1).max() > 1e-6:
         raise bad("ray_direction", "unit vectors", f"norms up to {norms[finite].max():.6g}")
     exponents = arrays["sheet_exponents"]
-    if exponents.dtype.kind not in "iu" or exponents.ndim != 2 or exponents.shape[1] != 2:
-        raise bad("sheet_exponents", "integer shape (n_terms, 2)",
+    if exponents.dtype.kind not in "iu" or exponents.ndim != 2 or exponents.shape[1] != 2 \
+            or len(exponents) == 0:
+        raise bad("sheet_exponents", "integer shape (n_terms ≥ 1, 2)",
                   f"{exponents.dtype} {exponents.shape}")
+    if exponents.min() < 0 or exponents.sum(axis=1).max() > MAX_SHEET_DEGREE:
+        raise bad("sheet_exponents", f"powers ≥ 0 of total degree ≤ {MAX_SHEET_DEGREE}",
+                  exponents.tolist())
     coefficients = arrays["sheet_coefficients"]
-    if coefficients.ndim != 2 or coefficients.shape[0] != len(exponents):
-        raise bad("sheet_coefficients", f"shape ({len(exponents)}, T + 1)", coefficients.shape)
-    if arrays["volume_bounds_mm"].shape != (2, 3):
-        raise bad("volume_bounds_mm", "shape (2, 3)", arrays["volume_bounds_mm"].shape)
+    if coefficients.ndim != 2 or coefficients.shape[0] != len(exponents) \
+            or not 1 <= coefficients.shape[1] <= MAX_SHEET_T_DEGREE + 1:
+        raise bad("sheet_coefficients", f"shape ({len(exponents)}, T + 1), T ≤ "
+                  f"{MAX_SHEET_T_DEGREE}", coefficients.shape)
+    if not np.isfinite(coefficients).all():
+        raise bad("sheet_coefficients", "finite numbers", "NaN or infinity")
+    bounds = arrays["volume_bounds_mm"]
+    if bounds.shape != (2, 3):
+        raise bad("volume_bounds_mm", "shape (2, 3)", bounds.shape)
+    if not (np.isfinite(bounds).all() and (bounds[0] < bounds[1]).all()):
+        raise bad("volume_bounds_mm", "finite min < max corners", bounds.tolist())
     if "laser_direction" in arrays:
         laser = arrays["laser_direction"]
         if laser.dtype != np.float32 or laser.shape != (*origin.shape[:2], 2):
@@ -155,8 +173,10 @@ def _check_arrays(arrays: dict[str, np.ndarray], source: str,
         raise bad("metadata_json", "a JSON string", f"{text.dtype} {text.shape}")
     try:
         meta = json.loads(str(text))
-    except json.JSONDecodeError as exc:
-        raise bad("metadata_json", "valid JSON", f"error {exc}") from None
+    except (ValueError, RecursionError) as exc:   # JSONDecodeError, bad surrogates, nesting
+        raise bad("metadata_json", "valid JSON", f"error {one_line(exc)}") from None
+    if not isinstance(meta, dict):
+        raise bad("metadata_json", "a JSON object", type(meta).__name__)
     resolution = [origin.shape[1], origin.shape[0]]
     if meta.get("camera_resolution", resolution) != resolution:
         raise bad("metadata_json.camera_resolution", f"{resolution} (the ray arrays)",
@@ -187,13 +207,7 @@ def load_calibration(path: str | Path, *,
         names the file, the field and what was expected.
     """
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
-    except FileNotFoundError:
-        raise CalibrationError(f"{path}: no such calibration file") from None
-    except (OSError, ValueError) as exc:
-        raise CalibrationError(f"{path}: not a readable .npz calibration ({exc})") from None
+    arrays = read_npz_arrays(path, "calibration file", CalibrationError)
     meta = _check_arrays(arrays, str(path), expected_resolution)
     rays = RayField(arrays["ray_origin"], arrays["ray_direction"], arrays["ray_residual_mm"],
                     np.isfinite(arrays["ray_direction"]).all(axis=-1).astype(np.int64) * 2)

@@ -51,6 +51,11 @@ class View:
     error: str = ""
 
 
+def _matrix_entry(row: int, col: int, doc: str) -> property:
+    """A read-only float property for entry (row, col) of ``camera_matrix``."""
+    return property(lambda self: float(self.camera_matrix[row, col]), doc=doc)
+
+
 @dataclass
 class IntrinsicsResult:
     """Result of `calibrate_intrinsics`.
@@ -84,21 +89,10 @@ class IntrinsicsResult:
     rvecs: list[np.ndarray] = field(default_factory=list)
     tvecs: list[np.ndarray] = field(default_factory=list)
 
-    @property
-    def fx(self) -> float:
-        return float(self.camera_matrix[0, 0])
-
-    @property
-    def fy(self) -> float:
-        return float(self.camera_matrix[1, 1])
-
-    @property
-    def cx(self) -> float:
-        return float(self.camera_matrix[0, 2])
-
-    @property
-    def cy(self) -> float:
-        return float(self.camera_matrix[1, 2])
+    fx = _matrix_entry(0, 0, "Focal length along image columns (px).")
+    fy = _matrix_entry(1, 1, "Focal length along image rows (px).")
+    cx = _matrix_entry(0, 2, "Principal point column (px).")
+    cy = _matrix_entry(1, 2, "Principal point row (px).")
 
     def to_json(self) -> dict[str, Any]:
         return {"rms_px": self.rms_px, "fx": self.fx, "fy": self.fy, "cx": self.cx,

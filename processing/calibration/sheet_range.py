@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from processing.calibration.captures import OrientationCaptures, group_captures
 from processing.calibration.dots import image_quality
 from processing.calibration.errors import CalibrationError
 from processing.calibration.rays import region_mask
-from processing.calibration.scanner import OrientationCaptures, detect_target_grid
+from processing.calibration.scanner_fit import detect_target_grid
 from processing.calibration.sheets import SHEET_EDGES, detect_sheet_edge
 from processing.calibration.targets import TargetDefinition
 
@@ -159,8 +160,6 @@ def probe_range_from_frames(images: Sequence[np.ndarray], metadata: Sequence[dic
 
     ``metadata`` are the runner's per-frame metadata of a ``calibration_captures`` plan.
     """
-    from processing.calibration.session_captures import group_captures
-
     records = [{"frame": i, "metadata": m} for i, m in enumerate(metadata)]
     captures, _, bit_depth = group_captures(records, lambda i: images[i], "sheet probe")
     full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None

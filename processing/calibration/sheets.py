@@ -226,6 +226,23 @@ def select_sheet_model(points: np.ndarray, t: np.ndarray, *,
     return chosen["_model"], report
 
 
+def _grey_image(image: np.ndarray) -> np.ndarray:
+    """``image`` as float32, or `CalibrationError` unless it is 2-D."""
+    values = np.asarray(image, dtype=np.float32)
+    if values.ndim != 2:
+        raise CalibrationError(f"image must be 2-D, not shape {values.shape}")
+    return values
+
+
+def _minus_background(values: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """``values`` − ``background`` (float32): a laser-off frame of the same view subtracted."""
+    background = np.asarray(background, dtype=np.float32)
+    if background.shape != values.shape:
+        raise CalibrationError(f"background shape {background.shape} differs from the "
+                               f"image's {values.shape}")
+    return values - background
+
+
 def detect_sheet_curve(image: np.ndarray, *, background: np.ndarray | None = None,
                        line_width_px: float = 3.0, min_snr: float = 8.0,
                        max_deviation_px: float = 3.0) -> np.ndarray:
@@ -252,17 +269,11 @@ def detect_sheet_curve(image: np.ndarray, *, background: np.ndarray | None = Non
     CalibrationError
         When fewer than 10 rows show the line (sheet not visible).
     """
-    values = np.asarray(image, dtype=np.float32)
-    if values.ndim != 2:
-        raise CalibrationError(f"image must be 2-D, not shape {values.shape}")
+    values = _grey_image(image)
     if not line_width_px > 0:
         raise CalibrationError(f"line_width_px must be > 0, not {line_width_px!r}")
     if background is not None:
-        background = np.asarray(background, dtype=np.float32)
-        if background.shape != values.shape:
-            raise CalibrationError(f"background shape {background.shape} differs from the "
-                                   f"image's {values.shape}")
-        signal = values - background
+        signal = _minus_background(values, background)
     else:
         width = int(2 * np.ceil(2 * line_width_px) + 1)
         signal = values - cv2.morphologyEx(values, cv2.MORPH_OPEN, np.ones((1, width), np.uint8))
@@ -347,21 +358,15 @@ def detect_sheet_edge(image: np.ndarray, region: np.ndarray, *, edge: str = "fal
     CalibrationError
         Bad arguments, or the sheet edge is not visible on the target.
     """
-    values = np.asarray(image, dtype=np.float32)
+    values = _grey_image(image)
     region = np.asarray(region, dtype=bool)
-    if values.ndim != 2:
-        raise CalibrationError(f"image must be 2-D, not shape {values.shape}")
     if region.shape != values.shape:
         raise CalibrationError(f"region shape {region.shape} differs from the image's "
                                f"{values.shape}")
     if edge not in SHEET_EDGES:
         raise CalibrationError(f"edge must be one of {', '.join(SHEET_EDGES)}, not {edge!r}")
     if background is not None:
-        background = np.asarray(background, dtype=np.float32)
-        if background.shape != values.shape:
-            raise CalibrationError(f"background shape {background.shape} differs from the "
-                                   f"image's {values.shape}")
-        values = values - background
+        values = _minus_background(values, background)
     if edge == "rising":
         values = values[:, ::-1]
         region = region[:, ::-1]

@@ -12,7 +12,6 @@ the α = 0 points rotated about the turntable axis +y (right-handed, `rotation_a
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,8 +19,10 @@ from typing import Any
 import numpy as np
 
 from processing.calibration.errors import CalibrationError
+from processing.io.files import read_toml_file
 
 KINDS = ("dots", "chessboard", "charuco", "circles", "acircles")
+MAX_GRID_POINTS = 1000            # per row or column: beyond that a file is damaged
 TARGETS_DIR = Path(__file__).resolve().parents[2] / "resources" / "targets"
 
 
@@ -38,6 +39,20 @@ class TargetMount:
     centre_height_mm: float = 50.0
     offset_z_mm: float = -20.0
     thickness_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("centre_height_mm", "offset_z_mm", "thickness_mm"):
+            if not _is_number(getattr(self, name)):
+                raise CalibrationError(f"target mount: {name} must be a finite number, "
+                                       f"not {getattr(self, name)!r}")
+        if self.thickness_mm < 0:
+            raise CalibrationError(f"target mount: thickness_mm must be ≥ 0, "
+                                   f"not {self.thickness_mm!r}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value)
 
 
 @dataclass(frozen=True)
@@ -80,13 +95,30 @@ class TargetDefinition:
                                    f" not {self.kind!r}")
         for name in ("rows", "cols"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 2:
-                raise CalibrationError(f"target {self.name!r}: {name} must be an integer ≥ 2, "
-                                       f"not {value!r}")
-        if not (isinstance(self.pitch_mm, (int, float)) and math.isfinite(self.pitch_mm)
-                and self.pitch_mm > 0):
+            if not isinstance(value, int) or isinstance(value, bool) \
+                    or not 2 <= value <= MAX_GRID_POINTS:
+                raise CalibrationError(f"target {self.name!r}: {name} must be an integer "
+                                       f"2 … {MAX_GRID_POINTS}, not {value!r}")
+        if not (_is_number(self.pitch_mm) and self.pitch_mm > 0):
             raise CalibrationError(f"target {self.name!r}: pitch_mm must be > 0, "
                                    f"not {self.pitch_mm!r}")
+        for name in ("marker_mm", "dot_diameter_mm"):
+            value = getattr(self, name)
+            if value is not None and not (_is_number(value) and value > 0):
+                raise CalibrationError(f"target {self.name!r}: {name} must be > 0, "
+                                       f"not {value!r}")
+        for name in ("name", "description"):
+            if not isinstance(getattr(self, name), str):
+                raise CalibrationError(f"target {self.name!r}: {name} must be a string, "
+                                       f"not {getattr(self, name)!r}")
+        if self.dictionary is not None and not isinstance(self.dictionary, str):
+            raise CalibrationError(f"target {self.name!r}: dictionary must be a name like "
+                                   f"DICT_4X4_50, not {self.dictionary!r}")
+        if not isinstance(self.dark_dots, bool):
+            raise CalibrationError(f"target {self.name!r}: dark_dots must be true or false, "
+                                   f"not {self.dark_dots!r}")
+        if not isinstance(self.mount, TargetMount):
+            raise CalibrationError(f"target {self.name!r}: mount must be a TargetMount")
         if self.kind == "charuco":
             if self.marker_mm is None or not 0 < self.marker_mm < self.pitch_mm:
                 raise CalibrationError(f"target {self.name!r}: a ChArUco board needs marker_mm "
@@ -111,8 +143,12 @@ class TargetDefinition:
     @classmethod
     def from_mapping(cls, data: dict[str, Any], source: str = "target") -> "TargetDefinition":
         """Build from a parsed TOML/JSON table; unknown keys are refused."""
+        if not isinstance(data, dict):
+            raise CalibrationError(f"{source}: a target definition must be a table")
         data = dict(data)
         mount = data.pop("mount", {}) or {}
+        if not isinstance(mount, dict):
+            raise CalibrationError(f"{source}: [mount] must be a table, not {mount!r}")
         known = {f for f in cls.__dataclass_fields__ if f != "mount"}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -123,7 +159,10 @@ class TargetDefinition:
         missing = sorted({"name", "kind", "rows", "cols", "pitch_mm"} - set(data))
         if missing:
             raise CalibrationError(f"{source}: missing key(s) {', '.join(missing)}")
-        return cls(**data, mount=TargetMount(**mount))
+        try:
+            return cls(**data, mount=TargetMount(**mount))
+        except CalibrationError as exc:
+            raise CalibrationError(f"{source}: {exc}") from None
 
 
 def builtin_targets() -> dict[str, Path]:
@@ -134,13 +173,10 @@ def builtin_targets() -> dict[str, Path]:
 def load_target(name_or_path: str | Path) -> TargetDefinition:
     """Read a target definition: a built-in name (``dots-10mm``) or a TOML file path."""
     path = builtin_targets().get(str(name_or_path), Path(name_or_path))
-    if not path.is_file():
+    if not path.exists():
         raise CalibrationError(f"target {str(name_or_path)!r} is neither a built-in target "
                                f"({', '.join(builtin_targets())}) nor a file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read target definition: {exc}") from None
+    data = read_toml_file(path, "target definition", CalibrationError)
     return TargetDefinition.from_mapping(data, str(path))
 
 

@@ -15,6 +15,7 @@ class MemorySink:
     def __init__(self) -> None:
         self.images: list[np.ndarray] = []
         self.metadata: list[dict[str, Any]] = []
+        self.decisions: dict[str, Any] = {}
 
     @property
     def frames_written(self) -> int:
@@ -25,8 +26,11 @@ class MemorySink:
         self.metadata.append(dict(metadata))
         return len(self.images) - 1
 
-    def log_step(self, step_index, kind, params=None) -> None:
+    def log_step(self, step_index, kind, params=None, result=None) -> None:
         pass
+
+    def record_decision(self, name: str, value: Any) -> None:
+        self.decisions[name] = value
 
     def finish(self, steps: int) -> None:
         pass

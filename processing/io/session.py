@@ -12,6 +12,11 @@ A session is a folder::
                          on disk; the last line {"kind": "end", ...} marks a complete session
       .lock              held (flock) by the one process writing the session
 
+Each capture line also records the size and CRC-32 of the frame's stored chunk, so a missing or
+damaged chunk is found cheaply when a session is opened (`SessionReader.missing_frames`,
+`SessionReader.check_chunks`), and every frame read is checked against the pixel CRC-32
+(`FrameMissing`, `FrameDamaged` name the frame).
+
 Frames are counted from the log, never from the array: a chunk whose log line is missing is the
 frame that was in flight when the process died and is written again on resume. Zarr's
 `LocalStore` writes every chunk and metadata document to a temporary file and renames it into
@@ -60,6 +65,22 @@ class SessionError(Exception):
 
 class SessionWriteError(Exception):
     """Writing a session failed (raised in the caller at its next call to the writer)."""
+
+
+class FrameError(SessionError):
+    """A logged frame cannot be read as it was recorded; ``frame`` is its index."""
+
+    def __init__(self, message: str, frame: int):
+        super().__init__(message)
+        self.frame = frame
+
+
+class FrameMissing(FrameError):
+    """The log records the frame but the store has no chunk for it (deleted, lost block)."""
+
+
+class FrameDamaged(FrameError):
+    """The frame's chunk does not decode, or decodes to other pixels than the log's CRC-32."""
 
 
 def software_version() -> str:
@@ -201,18 +222,68 @@ def _read_group_attributes(path: Path) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class FrameCheck:
-    """Result of `SessionReader.verify`: how many logged frames were checked, which are bad."""
+    """Result of a check of a session's frames: how many were checked, which are bad."""
 
     checked: int
     corrupt: list[int] = field(default_factory=list)
+    missing: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return not self.corrupt
+        return not self.corrupt and not self.missing
+
+    @property
+    def bad(self) -> list[int]:
+        return sorted(set(self.corrupt) | set(self.missing))
+
+    def describe(self) -> str:
+        parts = []
+        if self.missing:
+            parts.append(f"missing frame(s) {_index_list(self.missing)}")
+        if self.corrupt:
+            parts.append(f"damaged frame(s) {_index_list(self.corrupt)}")
+        return "; ".join(parts) or f"all {self.checked} frames intact"
+
+
+def _index_list(indices: list[int], limit: int = 12) -> str:
+    shown = ", ".join(str(i) for i in indices[:limit])
+    return shown + (f" … ({len(indices)} in all)" if len(indices) > limit else "")
+
+
+_ZERO_CRC: dict[tuple[tuple[int, ...], str], int] = {}
+
+
+def _zero_frame_crc(shape: tuple[int, ...], dtype: np.dtype) -> int:
+    """CRC-32 of an all-zero frame (zarr stores no chunk for a frame of the fill value)."""
+    key = (tuple(shape), np.dtype(dtype).str)
+    if key not in _ZERO_CRC:
+        _ZERO_CRC[key] = frame_crc32(np.zeros(shape, dtype))
+    return _ZERO_CRC[key]
+
+
+def record_has_chunk(record: Mapping[str, Any]) -> bool:
+    """Whether a capture line says its frame has a chunk file (an all-zero frame has none)."""
+    chunk = record.get("chunk")
+    return bool(chunk.get("bytes")) if chunk else True
+
+
+def _file_crc32(path: Path) -> tuple[int, int]:
+    """(size, CRC-32) of a file's bytes; (0, 0) if it does not exist."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return 0, 0
+    return len(data), zlib.crc32(data) & 0xFFFFFFFF
 
 
 class SessionReader:
-    """A validated view of a session folder (use `open_session`)."""
+    """A validated view of a session folder (use `open_session`).
+
+    Every frame read is checked against its log line: a frame without a chunk raises
+    `FrameMissing`, one that does not decode or has other pixels than its CRC-32 raises
+    `FrameDamaged` — both name the frame. ``missing_frames`` is found when the session is
+    opened (a stat per frame).
+    """
 
     def __init__(self, path: Path, attributes: dict[str, Any], step_log: StepLog,
                  frames: zarr.Array | None):
@@ -220,6 +291,14 @@ class SessionReader:
         self.attributes = attributes
         self.step_log = step_log
         self._frames = frames
+        self._frame_records = [r for r in step_log.records if r["kind"] == CAPTURE_KIND]
+        self._crc = [int(r["crc32"]) for r in self._frame_records]
+        self._missing: set[int] = set(self._find_missing())
+
+    @property
+    def missing_frames(self) -> list[int]:
+        """Logged frames whose chunk is not in the store (found when the session was opened)."""
+        return sorted(self._missing)
 
     @property
     def records(self) -> list[dict[str, Any]]:
@@ -227,11 +306,11 @@ class SessionReader:
 
     @property
     def frame_records(self) -> list[dict[str, Any]]:
-        return [r for r in self.records if r["kind"] == CAPTURE_KIND]
+        return self._frame_records
 
     @property
     def frames_written(self) -> int:
-        return len(self.frame_records)
+        return len(self._frame_records)
 
     @property
     def steps_done(self) -> int:
@@ -261,31 +340,114 @@ class SessionReader:
     def dtype(self) -> np.dtype | None:
         return np.dtype(self._frames.dtype) if self._frames is not None else None
 
-    def read_frame(self, index: int) -> np.ndarray:
-        """Logged frame ``index`` (0 … frames_written − 1)."""
+    # chunks on disk ---------------------------------------------------------------------------
+    def chunk_path(self, index: int) -> Path:
+        """The file that holds frame ``index`` in the Zarr store."""
+        key = self._frames.metadata.chunk_key_encoding.encode_chunk_key(
+            (int(index),) + (0,) * (self._frames.ndim - 1))
+        return self.path / FRAMES_NAME / key
+
+    def _find_missing(self) -> list[int]:
+        if self._frames is None or not self._frame_records:
+            return []
+        zero = _zero_frame_crc(self._frames.shape[1:], self._frames.dtype)
+        missing = []
+        for index, record in enumerate(self._frame_records):
+            chunk = record.get("chunk") or {}
+            expected = chunk.get("bytes", 0 if record["crc32"] == zero else None)
+            if expected != 0 and not self.chunk_path(index).is_file():
+                missing.append(index)
+        return missing
+
+    def check_chunks(self) -> FrameCheck:
+        """Missing and damaged chunks by their files alone (size and CRC-32 of the stored bytes,
+        recorded when each frame was written; no decompression)."""
+        damaged = []
+        for index, record in enumerate(self._frame_records):
+            chunk = record.get("chunk")
+            if not chunk or index in self._missing:
+                continue
+            if _file_crc32(self.chunk_path(index)) != (chunk.get("bytes"), chunk.get("crc32")):
+                damaged.append(index)
+        return FrameCheck(self.frames_written, damaged, list(self.missing_frames))
+
+    # frames -----------------------------------------------------------------------------------
+    def _check_index(self, index: int) -> int:
+        index = int(index)
         if not 0 <= index < self.frames_written:
             raise IndexError(f"frame {index} is not in {self.path} "
                              f"({self.frames_written} frames logged)")
-        return self._frames[index]
+        return index
 
-    def stack(self) -> np.ndarray:
-        """All logged frames as one (t, v, u) array."""
+    def _missing_error(self, index: int) -> FrameMissing:
+        return FrameMissing(f"{self.path}: frame {index} is missing from the store "
+                            f"({self.chunk_path(index).relative_to(self.path)} is gone); the "
+                            "log records it", index)
+
+    def _checked(self, index: int, image: np.ndarray) -> np.ndarray:
+        if frame_crc32(image) != self._crc[index]:
+            if not self.chunk_path(index).is_file() and record_has_chunk(
+                    self._frame_records[index]):
+                self._missing.add(index)
+                raise self._missing_error(index)
+            raise FrameDamaged(f"{self.path}: frame {index} is damaged (its pixels do not match "
+                               "the CRC-32 logged when it was recorded)", index)
+        return image
+
+    def read_frame(self, index: int) -> np.ndarray:
+        """Logged frame ``index`` (0 … frames_written − 1), checked against its CRC-32.
+
+        Raises
+        ------
+        FrameMissing, FrameDamaged
+            The frame's chunk is gone, does not decode, or holds other pixels.
+        """
+        index = self._check_index(index)
+        if index in self._missing:
+            raise self._missing_error(index)
+        try:
+            image = np.asarray(self._frames[index])
+        except Exception as exc:  # any codec error of a damaged chunk
+            raise FrameDamaged(f"{self.path}: frame {index} is damaged (its chunk does not "
+                               f"decode: {type(exc).__name__})", index) from None
+        return self._checked(index, image)
+
+    def read_frames(self, start: int, stop: int) -> np.ndarray:
+        """Frames ``start`` … ``stop`` − 1 as one (n, v, u) array, each checked (one read)."""
         if self._frames is None:
             raise SessionError(f"{self.path}: no frames recorded yet")
-        return self._frames[: self.frames_written]
+        start, stop = max(0, int(start)), min(int(stop), self.frames_written)
+        if stop <= start:
+            return np.empty((0, *self._frames.shape[1:]), self._frames.dtype)
+        bad = [i for i in sorted(self._missing) if start <= i < stop]
+        if bad:
+            raise self._missing_error(bad[0])
+        try:
+            block = np.asarray(self._frames[start:stop])
+        except Exception:  # find which frame's chunk does not decode
+            return np.stack([self.read_frame(i) for i in range(start, stop)])
+        for offset in range(stop - start):
+            self._checked(start + offset, block[offset])
+        return block
+
+    def stack(self) -> np.ndarray:
+        """All logged frames as one (t, v, u) array (each checked)."""
+        return self.read_frames(0, self.frames_written)
 
     def verify(self) -> FrameCheck:
-        """Read every logged frame back and compare it with the crc32 of its log line."""
+        """Read every logged frame back and compare it with the CRC-32 of its log line."""
         corrupt = []
-        for record in self.frame_records:
+        for index in range(self.frames_written):
+            if index in self._missing:
+                continue
             try:
-                good = frame_crc32(self._frames[record["frame"]]) == record["crc32"]
-            except Exception as exc:  # an unreadable chunk is a corrupt frame, whatever the codec
-                log.warning("%s: frame %d unreadable: %s", self.path, record["frame"], exc)
-                good = False
-            if not good:
-                corrupt.append(record["frame"])
-        return FrameCheck(self.frames_written, corrupt)
+                self.read_frame(index)
+            except FrameMissing:
+                pass                                    # read_frame added it to the missing
+            except FrameDamaged as exc:
+                log.warning("%s", exc)
+                corrupt.append(index)
+        return FrameCheck(self.frames_written, corrupt, sorted(self.missing_frames))
 
 
 def open_session(path: str | Path) -> SessionReader:
@@ -343,8 +505,10 @@ class SessionWriter:
     """
 
     def __init__(self, path: Path, *, lock_fd: int | None, log_fd: int,
-                 frames: zarr.Array | None, next_frame: int, capacity: int, queue_size: int):
+                 frames: zarr.Array | None, next_frame: int, capacity: int, queue_size: int,
+                 plan_record: Mapping[str, Any] | None = None):
         self.path = path
+        self._plan_record = dict(plan_record or {})
         self._lock_fd = lock_fd
         self._log_fd = log_fd
         self._frames = frames
@@ -385,7 +549,7 @@ class SessionWriter:
         zarr.open_group(path, mode="a", zarr_format=3, attributes=attributes)
         log_fd = os.open(path / LOG_NAME, os.O_WRONLY | os.O_APPEND)
         return cls(path, lock_fd=lock_fd, log_fd=log_fd, frames=None, next_frame=0,
-                   capacity=capacity, queue_size=queue_size)
+                   capacity=capacity, queue_size=queue_size, plan_record=attributes["plan"])
 
     @classmethod
     def reopen(cls, path: str | Path, *, capacity: int | None = None,
@@ -411,7 +575,7 @@ class SessionWriter:
         return cls(path, lock_fd=lock_fd, log_fd=log_fd, frames=frames,
                    next_frame=reader.frames_written,
                    capacity=capacity or (frames.shape[0] if frames is not None else 1),
-                   queue_size=queue_size)
+                   queue_size=queue_size, plan_record=reader.plan)
 
     # calls from the producer
 
@@ -431,21 +595,36 @@ class SessionWriter:
         image = np.array(image, order="C", copy=True)
         self._check_format(image)
         index = self._next_frame
-        line = _json_line({"step": step_index, "kind": CAPTURE_KIND, "frame": index,
-                           "crc32": frame_crc32(image), "metadata": dict(metadata),
-                           "time_s": _wall_time()})
-        self._queue.put((self._write_frame, (index, image, line)))
+        record = {"step": step_index, "kind": CAPTURE_KIND, "frame": index,
+                  "crc32": frame_crc32(image), "metadata": dict(metadata),
+                  "time_s": _wall_time()}
+        _json_line(record)            # refuse a metadata that is not JSON here, in the caller
+        self._queue.put((self._write_frame, (index, image, record)))
         self._next_frame += 1
         return index
 
-    def log_step(self, step_index: int, kind: str, params: Mapping[str, Any] | None = None) -> None:
-        """Queue the log line of a finished step that stored no frame."""
+    def log_step(self, step_index: int, kind: str, params: Mapping[str, Any] | None = None,
+                 result: Mapping[str, Any] | None = None) -> None:
+        """Queue the log line of a finished step that stored no frame.
+
+        ``result`` is what the device reported (a move's final angle …): a resumed plan gets it
+        back from the log.
+        """
         self._check_open()
         if kind in (CAPTURE_KIND, END_KIND):
             raise ValueError(f"kind {kind!r} is written by append_frame/finish, not log_step")
-        line = _json_line({"step": step_index, "kind": kind, "params": dict(params or {}),
-                           "time_s": _wall_time()})
-        self._queue.put((self._write_line, (line,)))
+        record = {"step": step_index, "kind": kind, "params": dict(params or {})}
+        if result is not None:
+            record["result"] = dict(result)
+        record["time_s"] = _wall_time()
+        self._queue.put((self._write_line, (_json_line(record),)))
+
+    def record_decision(self, name: str, value: Any) -> None:
+        """Store a plan's decision in the session's plan record (attribute ``plan[name]``)."""
+        self._check_open()
+        self._plan_record = {**self._plan_record, name: value}
+        self._queue.put((self._write_attributes,
+                         (_json_value({"plan": self._plan_record}, "plan decision"),)))
 
     def update_attributes(self, attributes: Mapping[str, Any]) -> None:
         """Queue an atomic update of the session's group attributes (e.g. ground truth)."""
@@ -537,7 +716,7 @@ class SessionWriter:
         finally:
             marker.done.set()
 
-    def _write_frame(self, index: int, image: np.ndarray, line: bytes) -> None:
+    def _write_frame(self, index: int, image: np.ndarray, record: dict[str, Any]) -> None:
         if self._frames is None:
             self._frames = self._create_frames(image)
         if index >= self._frames.shape[0]:
@@ -545,7 +724,11 @@ class SessionWriter:
             log.info("%s: growing frame capacity to %d", self.path, grown)
             self._frames.resize((grown, *self._frames.shape[1:]))
         self._frames[index] = image  # returns once the chunk file is renamed into place
-        self._write_line(line)
+        key = self._frames.metadata.chunk_key_encoding.encode_chunk_key(
+            (index,) + (0,) * (image.ndim))
+        size, crc = _file_crc32(self.path / FRAMES_NAME / key)   # read back from the page cache
+        record["chunk"] = {"bytes": size, "crc32": crc}
+        self._write_line(_json_line(record))
 
     def _create_frames(self, image: np.ndarray) -> zarr.Array:
         group = zarr.open_group(self.path, mode="r+", zarr_format=3)

@@ -7,12 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from processing.mesh.organized import MeshError
-
-
-def turntable_rotation(angle_rad: float) -> np.ndarray:
-    """Rotation about +y by ``angle_rad`` (object at angle 0 → world at the angle)."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+from processing.rig.shapes import turntable_rotation
 
 
 def to_object_frame(points: np.ndarray, angle_rad: float) -> np.ndarray:

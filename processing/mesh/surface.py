@@ -40,7 +40,9 @@ class Orientation:
 
 
 @dataclass
-class OrientationResult:
+class OrientationSurface:
+    """One orientation's surface: the detection, sheet index per pixel, points and mesh."""
+
     angle_rad: float
     detection: DetectionResult
     sheet_depth: np.ndarray          # (V, U) sheet index per pixel (NaN: none)
@@ -54,7 +56,7 @@ class SurfaceReconstruction:
 
     vertices: np.ndarray
     faces: np.ndarray
-    orientations: list[OrientationResult] = field(default_factory=list)
+    orientations: list[OrientationSurface] = field(default_factory=list)
     seconds: float = 0.0
     voxels: int = 0
     detection_seconds: float = 0.0
@@ -104,12 +106,12 @@ def frames_to_sheets(depth: np.ndarray, sheets: np.ndarray) -> np.ndarray:
 
 def reconstruct_orientation(detection: DetectionResult, orientation: Orientation,
                             triangulator: FrameTriangulator, *,
-                            max_jump: float) -> OrientationResult:
+                            max_jump: float) -> OrientationSurface:
     """Triangulate and mesh one orientation's depth map."""
     sheet_depth = frames_to_sheets(detection.depth, orientation.sheets)
     points = triangulator(sheet_depth)
     vertices, faces = mesh_organized_points(points, detection.depth, max_jump=max_jump)
-    return OrientationResult(orientation.angle_rad, detection, sheet_depth, points,
+    return OrientationSurface(orientation.angle_rad, detection, sheet_depth, points,
                              ScanMesh(vertices, faces, orientation.angle_rad))
 
 

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from processing.io.files import read_toml_file
 from processing.optics.camera import PinholeCamera, rotation_from_angles
 from processing.optics.projector import GalvoProjector
 from processing.optics.refraction import PlanarWall
@@ -33,12 +33,7 @@ def default_rig() -> dict[str, Any]:
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
-    try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RigError(f"{path}: rig file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise RigError(f"{path}: cannot read rig ({exc})") from None
+    return read_toml_file(path, "rig file", RigError)
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any], where: str) -> dict[str, Any]:
@@ -100,6 +95,11 @@ def _validate(rig: dict[str, Any], where: str) -> None:
     _vector(rig["tank"]["inner_size_mm"], 3, "[tank].inner_size_mm", where)
     for key in ("wall_thickness_mm",):
         _number(rig, "tank", key, where, low=0.0)
+    for section, key in (("tank", "floor_y_mm"), ("camera", "yaw_deg"),
+                         ("camera", "pitch_deg"), ("camera", "roll_deg")):
+        _number(rig, section, key, where)
+    for key in ("object_albedo", "background_albedo"):
+        _number(rig, "optics", key, where, low=0.0)
     for section, key in (("tank", "n_glass"), ("liquid", "n_surface"), ("liquid", "n_volume"),
                          ("camera", "focal_length_mm"), ("camera", "sensor_width_mm"),
                          ("sheet", "thickness_mm"), ("sheet", "reference_exposure_s"),
@@ -117,6 +117,8 @@ def _validate(rig: dict[str, Any], where: str) -> None:
             raise RigError(f"{where}: [projector.{mode}] is missing")
         _vector(table["position_mm"], 3, f"[projector.{mode}].position_mm", where)
         _vector(table["aim_mm"], 3, f"[projector.{mode}].aim_mm", where)
+        _number({f"projector.{mode}": table}, f"projector.{mode}", "fan_half_angle_deg", where,
+                positive=True)
 
 
 @dataclass(frozen=True)

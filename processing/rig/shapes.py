@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
+from processing.io.mesh_files import MESH_FILE_SUFFIXES, read_mesh_arrays
+
 BUILTIN_SHAPES = ("sphere", "cylinder", "goblet", "die")
-MESH_SUFFIXES = (".ply", ".stl", ".obj", ".vtk", ".vtp")
+MESH_SUFFIXES = MESH_FILE_SUFFIXES
 
 
 class ShapeError(ValueError):
@@ -73,21 +75,21 @@ def builtin_shape(name: str) -> pv.PolyData:
 
 
 def read_mesh(path: str | Path) -> pv.PolyData:
-    """Read a triangle mesh file (PLY, STL, OBJ, VTK); `ShapeError` names the file."""
+    """Read a triangle mesh file (PLY, STL, OBJ), checked before VTK sees any of it.
+
+    The file is parsed by `processing.io.mesh_files` (counts against the bytes present, face
+    indices against the vertices, finite coordinates): a truncated or bit-flipped file is
+    refused with a `ShapeError` naming it, instead of crashing inside VTK's readers.
+    """
     path = Path(path)
-    if path.suffix.lower() not in MESH_SUFFIXES:
-        raise ShapeError(f"{path}: unsupported mesh format {path.suffix!r}; use "
-                         f"{', '.join(MESH_SUFFIXES)}")
-    if not path.is_file():
-        raise ShapeError(f"{path}: mesh file not found")
-    try:
-        mesh = pv.read(path)
-    except Exception as exc:  # VTK readers raise assorted errors on bad files
-        raise ShapeError(f"{path}: cannot read mesh ({exc})") from None
-    mesh = mesh.extract_surface(algorithm=None) if not isinstance(mesh, pv.PolyData) else mesh
-    mesh = mesh.triangulate().clean()
-    if mesh.n_cells == 0:
-        raise ShapeError(f"{path}: the mesh has no faces")
+    points, triangles = read_mesh_arrays(path, ShapeError)
+    cells = np.column_stack([np.full(len(triangles), 3, np.int64), triangles]).ravel()
+    mesh = pv.PolyData(points, faces=cells).clean()
+    if mesh.n_cells == 0 or mesh.n_points < 3:
+        raise ShapeError(f"{path}: the mesh has no faces of non-zero size")
+    extent = np.asarray(mesh.bounds[1::2]) - np.asarray(mesh.bounds[0::2])
+    if not extent.max() > 0:
+        raise ShapeError(f"{path}: the mesh is degenerate (zero size)")
     return mesh
 
 
@@ -115,7 +117,9 @@ def place_on_turntable(mesh: pv.PolyData, size_mm: float) -> pv.PolyData:
 
 
 def turntable_rotation(angle_rad: float) -> np.ndarray:
-    """Rotation about +y by ``angle_rad`` (object → world)."""
+    """The turntable's rotation: about +y by ``angle_rad`` (object at angle 0 → world at the
+    angle; counter-clockwise seen from above). The one definition the rig, its ground truth and
+    the merge of scans (`processing.mesh.merge`) share."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
+
+from processing.io.files import read_toml_file
 
 SEGMENT_MODES = ("discard", "fill")
 
@@ -80,9 +81,11 @@ class DetectionParams:
             raise DetectionError(f"parameter blur_sigma must be ≥ 0, got {self.blur_sigma}")
         if self.max_jump <= 0:
             raise DetectionError(f"parameter max_jump must be > 0, got {self.max_jump}")
-        direction = tuple(self.laser_direction)
-        if len(direction) != 2 or not all(isinstance(c, (int, float)) and math.isfinite(c)
-                                          for c in direction) or math.hypot(*direction) == 0:
+        direction = tuple(self.laser_direction) if isinstance(self.laser_direction,
+                                                              (tuple, list)) else ()
+        if len(direction) != 2 or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                          and math.isfinite(c) for c in direction) \
+                or math.hypot(*direction) == 0:
             raise DetectionError(f"parameter laser_direction must be two finite numbers, not "
                                  f"both 0, got {self.laser_direction!r}")
         object.__setattr__(self, "laser_direction", (float(direction[0]), float(direction[1])))
@@ -131,7 +134,7 @@ def params_from_mapping(mapping: dict[str, Any], source: str = "parameters") -> 
         raise DetectionError(f"{source}: unknown detection parameter(s) {', '.join(unknown)}; "
                              f"known: {', '.join(sorted(known))}")
     values = dict(table)
-    if "laser_direction" in values:
+    if isinstance(values.get("laser_direction"), list):
         values["laser_direction"] = tuple(values["laser_direction"])
     try:
         return DetectionParams(**values)
@@ -142,12 +145,7 @@ def params_from_mapping(mapping: dict[str, Any], source: str = "parameters") -> 
 def load_params(path: str | Path) -> DetectionParams:
     """Read detection parameters from a TOML file (see resources/presets/detection/)."""
     path = Path(path)
-    try:
-        mapping = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DetectionError(f"{path}: no such parameter file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise DetectionError(f"{path}: not a readable TOML file ({exc})") from None
+    mapping = read_toml_file(path, "detection parameter file", DetectionError)
     return params_from_mapping(mapping, str(path))
 
 

@@ -9,7 +9,7 @@ Loading never executes anything and names the file and field of any bad value.
 from __future__ import annotations
 
 import math
-import tomllib
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from processing.io.atomic import atomic_write_text
+from processing.io.files import read_toml_file
 
 ACTUATOR_FORMAT = 1
 
@@ -135,7 +136,8 @@ def load_actuator(name_or_path: str | Path, *,
     """Load a profile by key (``small``, ``tank``: ``search_dirs`` first, then shipped) or path."""
     text = str(name_or_path)
     path = Path(text)
-    if not (text.endswith(".toml") or path.is_file()):
+    # a name is a bare key; anything that looks like or is a path is read as a file
+    if not (text.endswith(".toml") or path.is_file() or "/" in text or os.sep in text):
         for folder in (*search_dirs, shipped_actuator_dir()):
             candidate = Path(folder) / f"{text}.toml"
             if candidate.is_file():
@@ -145,12 +147,7 @@ def load_actuator(name_or_path: str | Path, *,
             raise ActuatorProfileError(f"no actuator profile {text!r}; known: "
                                        f"{', '.join(actuator_names(search_dirs))} "
                                        "(or give a path to a .toml file)")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ActuatorProfileError(f"{path}: no such actuator profile") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ActuatorProfileError(f"{path}: not a valid TOML file ({exc})") from None
+    data = read_toml_file(path, "actuator profile", ActuatorProfileError)
     return parse_actuator(data, source=path)
 
 
@@ -184,15 +181,18 @@ def parse_actuator(data: dict[str, Any], *, source: str | Path = "actuator profi
     if not low < high:
         raise ActuatorProfileError(f"{src}: actuator.band_hz low must be below high, got {band!r}")
 
-    def frequencies(key: str) -> tuple[float, ...]:
-        values = need(actuator, key, "actuator")
+    def numbers(table: dict, key: str, where: str) -> list[float]:
+        values = need(table, key, where)
         if not isinstance(values, list) or not values:
-            raise ActuatorProfileError(f"{src}: field actuator.{key} must be a non-empty list")
-        return tuple(number(v, f"actuator.{key}") for v in values)
+            raise ActuatorProfileError(f"{src}: field {where}.{key} must be a non-empty list "
+                                       f"of positive numbers, got {values!r}")
+        return [number(v, f"{where}.{key}") for v in values]
 
-    f = np.asarray([number(v, "gain.frequency_hz") for v in need(gain, "frequency_hz", "gain")])
-    g = np.asarray([number(v, "gain.gain_m_per_unit")
-                    for v in need(gain, "gain_m_per_unit", "gain")])
+    def frequencies(key: str) -> tuple[float, ...]:
+        return tuple(numbers(actuator, key, "actuator"))
+
+    f = np.asarray(numbers(gain, "frequency_hz", "gain"))
+    g = np.asarray(numbers(gain, "gain_m_per_unit", "gain"))
     _check_table(f, g, "[gain]", src)
     if f[0] > low or f[-1] < high:
         raise ActuatorProfileError(f"{src}: the gain table ({f[0]:g}–{f[-1]:g} Hz) must cover "

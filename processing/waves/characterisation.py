@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from processing.waves.actuators import ActuatorProfile
 from processing.waves.analysis import spot_profile_amplitude_px
 from processing.waves.physics import wave_number
 
@@ -61,3 +62,53 @@ def gain_table(images: Sequence[np.ndarray], metadata: Sequence[dict], *,
                                 drive=float(meta["drive"]), channel=int(meta["channel"]),
                                 depth_m=depth_m, **geometry))
     return out
+
+
+def merge_gain_table(actuator: ActuatorProfile,
+                     measured: Sequence[GainMeasurement]) -> ActuatorProfile:
+    """``actuator`` with its gain table G(f) replaced by ``measured`` over the measured band.
+
+    Rows of the old table outside the measured frequencies are kept (so the table still covers
+    the actuator's band when only part of it was characterised), rows inside are replaced by
+    the measurements; the source says which band was characterised.
+
+    Parameters
+    ----------
+    actuator
+        The profile whose table is updated (not modified: a new profile is returned).
+    measured
+        One `GainMeasurement` per frequency, in any order (`gain_table`).
+
+    Raises
+    ------
+    ValueError
+        No measurement, a frequency measured twice, or a gain that is not positive.
+
+    Examples
+    --------
+    >>> from processing.waves.actuators import load_actuator
+    >>> tank = load_actuator("tank")
+    >>> m = GainMeasurement(20.0, 0.05, 10.0, 0.02, 1e-3)
+    >>> merged = merge_gain_table(tank, [m])
+    >>> float(merged.gain(20.0)), merged.gain_source
+    (0.001, 'characterised 20–20 Hz')
+    """
+    if not measured:
+        raise ValueError("measured must hold at least one gain measurement")
+    rows = sorted(measured, key=lambda m: m.frequency_hz)
+    f = np.array([m.frequency_hz for m in rows], dtype=float)
+    g = np.array([m.gain_m_per_unit for m in rows], dtype=float)
+    repeated = f[1:][np.diff(f) == 0]
+    if len(repeated):
+        raise ValueError(f"measured: frequency {repeated[0]:g} Hz was measured more than once")
+    if not np.all(np.isfinite(g)) or np.any(g <= 0):
+        bad = rows[int(np.flatnonzero(~(np.isfinite(g) & (g > 0)))[0])]
+        raise ValueError(f"measured: the gain at {bad.frequency_hz:g} Hz must be a positive "
+                         f"number, got {bad.gain_m_per_unit!r} (was the spot seen?)")
+    old_f, old_g = actuator.gain_frequency_hz, actuator.gain_m_per_unit
+    keep = (old_f < f[0]) | (old_f > f[-1])
+    freqs = np.concatenate([old_f[keep], f])
+    gains = np.concatenate([old_g[keep], g])
+    order = np.argsort(freqs)
+    return actuator.with_gain_table(freqs[order], gains[order],
+                                    f"characterised {f[0]:g}–{f[-1]:g} Hz")

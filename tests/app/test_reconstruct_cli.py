@@ -16,7 +16,7 @@ from processing.calibration.rays import RayField
 from processing.calibration.sheets import SheetModel
 from processing.io.session import SessionWriter
 from processing.mesh.export import read_mesh_file
-from processing.mesh.merge import turntable_rotation
+from processing.rig.shapes import turntable_rotation
 from processing.spacetime.synthetic import iter_frames, true_depth
 
 WIDTH, HEIGHT, FRAMES = 64, 48, 40
@@ -104,7 +104,7 @@ def test_missing_calibration_file(tmp_path, capsys):
     code, _, err = run(capsys, "reconstruct", "surface", str(tmp_path / "scan"),
                        "--calibration", str(tmp_path / "none.npz"),
                        "--out", str(tmp_path / "m.ply"))
-    assert code == 2 and "no such calibration file" in err
+    assert code == 2 and "none.npz: calibration file not found" in err
 
 
 def test_all_dark_sweep(tmp_path, capsys):
@@ -143,7 +143,7 @@ def test_bad_parameter_files(tmp_path, capsys, text, message):
 
 def test_not_a_session(tmp_path, capsys):
     code, _, err = run(capsys, "reconstruct", "surface", str(tmp_path / "nothing"),
-                       "--calibration", str(tmp_path / "c.npz"), "--out",
+                       "--calibration", str(write_calibration(tmp_path / "c.npz")), "--out",
                        str(tmp_path / "m.ply"))
     assert code == 2 and "no such session" in err
 

@@ -176,3 +176,42 @@ def test_sigterm_cancels_cleanly_and_the_session_resumes(tmp_path):
     assert not list(session.rglob("*.partial"))  # a cancel finishes the write in progress
     assert "step" in (tmp_path / "acquire.err").read_text()
     check_completed(session, resume(session))
+
+
+def simulate_calibration(out: Path) -> list[str]:
+    return ltstudio("simulate", "calibration", "--orientations", "0,180", "--sheets", "8",
+                    "--resolution", "160x120", "--seed", "3", "--out", str(out))
+
+
+@pytest.mark.slow
+def test_calibration_plan_killed_in_the_probe_and_in_the_captures_resumes_identically(tmp_path):
+    """The adaptive calibration plan (probe → sheet range → captures), SIGKILLed during the
+    probe and again, after a resume, during the captures: the resumed session chose the same
+    sheet range and holds frames bit-identical to an uninterrupted run with the same seed."""
+    reference = tmp_path / "reference"
+    done = subprocess.run(simulate_calibration(reference), cwd=REPO, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    expected = open_session(reference)
+    probe_frames = sum(r["metadata"]["role"].startswith("probe") for r in expected.frame_records)
+    assert probe_frames == 2 * (1 + 16) and expected.frames_written == probe_frames + 2 * (1 + 8)
+
+    session = tmp_path / "session"
+    frames = kill_when_logged(simulate_calibration(session), session / LOG_NAME, 10,
+                              tmp_path / "simulate.err")
+    assert frames < probe_frames, "killed during the probe"
+    assert "sheet_probe" not in open_session(session).plan
+    frames = kill_when_logged(ltstudio("session", "resume", str(session)), session / LOG_NAME,
+                              probe_frames + 4, tmp_path / "resume.err")
+    resumed = open_session(session)
+    assert probe_frames < frames < expected.frames_written, "killed during the captures"
+    assert resumed.plan["sheet_probe"] == expected.plan["sheet_probe"]
+    result = resume(session)
+    assert result["complete"] and result["frames"] == expected.frames_written
+
+    final = open_session(session)
+    assert final.verify().ok and final.plan["sheet_probe"] == expected.plan["sheet_probe"]
+    assert ([r["metadata"]["sheet"] for r in final.frame_records]
+            == [r["metadata"]["sheet"] for r in expected.frame_records])
+    assert [r["crc32"] for r in final.frame_records] == [r["crc32"] for r in expected.frame_records]
+    np.testing.assert_array_equal(final.stack(), expected.stack())

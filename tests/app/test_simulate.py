@@ -76,11 +76,17 @@ def test_calibration_session_has_target_images_and_sheet_images(tmp_path, capsys
     code, result = run_cli(capsys, "simulate", "calibration", "--target", "dots",
                            "--orientations", "0,180", "--sheets", "3", "--resolution", "160x120",
                            "--out", str(out), "--json")
-    assert code == 0 and result["frames"] == 8
+    # the plan probes 16 sheets per orientation first, then captures 3 sheets in the range
+    assert code == 0 and result["frames"] == 2 * (1 + 16) + 2 * (1 + 3)
     reader = open_session(out)
     roles = [r["metadata"]["role"] for r in reader.frame_records]
-    assert roles == ["target", "sheet", "sheet", "sheet"] * 2
-    target = reader.read_frame(0).astype(float)
+    assert roles == (["probe-target"] + ["probe-sheet"] * 16) * 2 + ["target", "sheet", "sheet", "sheet"] * 2
+    probe = result["sheet_probe"]
+    assert probe == reader.plan["sheet_probe"]
+    sheets = [r["metadata"]["sheet"] for r in reader.frame_records[34:] if r["metadata"]["role"] == "sheet"]
+    assert probe["first_sheet"] == sheets[0] and probe["last_sheet"] == sheets[2]
+    assert 0 < probe["first_sheet"] < probe["last_sheet"] < 255
+    target = reader.read_frame(34).astype(float)
     # the dot grid is visible: dark dots on the bright red plate
     plate = target[30:90, 40:120]
     assert np.percentile(plate, 95) > 3 * np.percentile(plate, 3)

@@ -49,4 +49,4 @@ def test_triangulate_bad_input(tmp_path, capsys):
     (tmp_path / "p.csv").write_text("1,2,3\n")
     assert main(["triangulate", "--calibration", str(tmp_path / "bad.npz"),
                  "--points", str(tmp_path / "p.csv")]) == 2
-    assert "bad.npz: not a readable .npz calibration" in capsys.readouterr().err
+    assert "bad.npz: not a calibration file (text, not an .npz archive)" in capsys.readouterr().err

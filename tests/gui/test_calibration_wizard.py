@@ -1,5 +1,6 @@
 """The scanner calibration wizard on the virtual rig: target → capture → fit → results → save,
-judged against the rig's ground truth; and its one-line reasons for bad captures."""
+judged against the rig's ground truth; and its one-line reasons for bad captures. (The
+workflow's own tests, without Qt, are in tests/devices/workflows/test_calibration.py.)"""
 from __future__ import annotations
 
 import types
@@ -7,6 +8,7 @@ import types
 import numpy as np
 import pytest
 
+from devices.workflows.calibration import CalibrationState
 from processing.calibration.calibration_file import load_calibration
 
 
@@ -23,75 +25,86 @@ def calibration_tab(window):
 def test_the_wizard_calibrates_the_virtual_rig_and_saves_a_calibration(qtbot, rig_studio,
                                                                        tmp_path):
     tab = calibration_tab(rig_studio)
-    tab.target_combo.setCurrentText("dots")
-    tab.mount_target()
+    target = tab.target_page
+    target.target_combo.setCurrentText("dots")
+    target.mount_button.click()
     qtbot.waitUntil(lambda: "mounted" in tab.status.text(), timeout=10000)
-    tab.to_capture_button.click()
+    target.to_capture_button.click()
     assert tab.stack.currentIndex() == 1
-    tab.capture_button.click()
-    qtbot.waitUntil(lambda: tab._report is not None or "c00000" in tab.status.text(),
+    tab.capture_page.capture_button.click()
+    assert tab.capture_page.cancel_button.isEnabled()
+    qtbot.waitUntil(lambda: tab.model.report is not None or "c00000" in tab.status.text(),
                     timeout=120000)
     assert tab.stack.currentIndex() == 2, tab.status.text()
-    assert "grid" in tab.detection_label.text()
-    assert len(tab.grid_item.data) == 42            # the 7 × 6 dots drawn on the image
-    report = tab._report
+    assert "grid" in tab.capture_page.detection_label.text()
+    assert len(tab.capture_page.grid_item.data) == 42            # the 7 × 6 dots drawn
+    report = tab.model.report
     truth = report["ground_truth"]
     assert report["sheets"] >= 10
     assert truth["ray_error_mm"] <= 0.05
     assert truth["triangulation_error_mm"] <= 0.05
     assert truth["baseline"]["triangulation_error_mm"] >= 5 * truth["triangulation_error_mm"]
+    assert "triangulation error" in tab.results_page.results_label.text()
     out = tmp_path / "calib.npz"
-    tab.path_edit.setText(str(out))
+    results = tab.results_page
+    results.path_edit.setText(str(out))
     with qtbot.waitSignal(tab.calibration_saved, timeout=20000):
-        tab.accept_button.click()
+        results.accept_button.click()
     saved = load_calibration(out, expected_resolution=(320, 240))
-    np.testing.assert_array_equal(saved.rays.direction, tab._fit.calibration.rays.direction)
+    np.testing.assert_array_equal(saved.rays.direction, tab.model.fit.calibration.rays.direction)
     assert saved.sheets.name == report["model"]
-    tab.reject_button.click()
-    assert tab.stack.currentIndex() == 1
+    assert tab.context.studio.calibration.path == out      # the studio's calibration now
+    results.reject_button.click()
+    assert tab.model.state is CalibrationState.SETUP
 
 
 def test_a_target_that_is_not_mounted_is_reported_with_what_to_do(qtbot, rig_studio):
     tab = calibration_tab(rig_studio)          # the sphere is mounted, not the target
-    tab.orientations_edit.setText("0,180")
-    tab.sheets_spin.setValue(4)
+    tab.target_page.orientations_edit.setText("0,180")
+    tab.target_page.sheets_spin.setValue(4)
     tab.stack.setCurrentIndex(1)
     with qtbot.waitSignal(tab.fit_failed, timeout=120000) as blocker:
-        tab.capture_button.click()
+        tab.capture_page.capture_button.click()
     message = blocker.args[0]
     assert "target not found" in message and "\n" not in message
     assert "c00000" in tab.status.text()
+    panel = rig_studio.notification_panel       # errors reach the notification panel too
+    qtbot.waitUntil(lambda: any("target not found" in panel.list.topLevelItem(i).text(2)
+                                for i in range(panel.list.topLevelItemCount())), timeout=5000)
 
 
 def test_a_single_orientation_is_refused_before_capturing(qtbot, rig_studio):
     tab = calibration_tab(rig_studio)
-    tab.orientations_edit.setText("0")
+    tab.target_page.orientations_edit.setText("0")
     assert tab.start_capture() is None
     assert "at least two orientations" in tab.status.text()
 
 
 def test_mounting_shows_the_live_grid_and_why_it_is_not_found(qtbot, rig_studio):
     tab = calibration_tab(rig_studio)
-    tab.target_combo.setCurrentText("dots")
+    tab.target_page.target_combo.setCurrentText("dots")
     with qtbot.waitSignal(tab.grid_shown, timeout=30000) as blocker:
         tab.mount_target()
     assert blocker.args[0] == "grid found: 42 points"          # the rig's 7 × 6 dots
     assert tab.live_grid_running and tab.stack.currentIndex() == 1
-    assert len(tab.grid_item.data) == 42
-    index, frame = tab._live.get()
+    assert len(tab.capture_page.grid_item.data) == 42
+    index, frame = tab.model.live.get()
     assert not frame.meta.extra["laser_on"]                    # room light, laser off
     # the live image goes dark (light off): the status says why the grid is not found
-    light = tab._device("light_selector")
+    light = tab.context.devices.manager.device("light_selector")
     light.select(None)
-    qtbot.waitUntil(lambda: "too dark" in tab.detection_label.text(), timeout=30000)
-    assert len(tab.grid_item.data) == 0
+    qtbot.waitUntil(lambda: "too dark" in tab.capture_page.detection_label.text(),
+                    timeout=30000)
+    assert len(tab.capture_page.grid_item.data) == 0
     # a result for an older source is dropped
-    shown = tab.detection_label.text()
+    shown = tab.capture_page.detection_label.text()
     stale = types.SimpleNamespace(found=True, points=np.zeros((1, 1, 2)), reason="")
-    tab._grid_detected(stale, tab._overlay_generation - 1)
-    assert tab.detection_label.text() == shown
+    tab.model.grid_result(stale, tab.model.source_generation - 1)
+    qtbot.wait(50)
+    assert tab.capture_page.detection_label.text() == shown
     tab.stop_live_grid()
-    qtbot.waitUntil(lambda: not tab._device("camera").streaming, timeout=10000)
+    camera = tab.context.devices.manager.device("camera")
+    qtbot.waitUntil(lambda: not camera.streaming, timeout=10000)
 
 
 def test_an_interrupted_capture_resumes_and_the_calibration_validates_on_the_sphere(
@@ -99,58 +112,45 @@ def test_an_interrupted_capture_resumes_and_the_calibration_validates_on_the_sph
     from processing.io.session import open_session
 
     tab = calibration_tab(rig_studio)
-    tab.target_combo.setCurrentText("dots")
-    tab.orientations_edit.setText("0,180")      # not what an earlier test left in the settings
-    tab.sheets_spin.setValue(12)
-    tab.auto_range_check.setChecked(True)
+    target, capture = tab.target_page, tab.capture_page
+    target.target_combo.setCurrentText("dots")
+    target.orientations_edit.setText("0,180")      # not what an earlier test left in the settings
+    target.sheets_spin.setValue(12)
+    target.auto_range_check.setChecked(True)
     tab.mount_target()
     qtbot.waitUntil(lambda: tab.live_grid_running, timeout=10000)
-    stopped, started = [], []
+    stopped = []
     tab.capture_stopped.connect(stopped.append)
-    run_capture_plan = tab._run_capture_plan
-
-    def pausing_run(*args, **kwargs):
-        # the captures (not the probe) pause themselves after their 4th frame, on the worker
-        plan = run_capture_plan(*args, **kwargs)
-        put = plan.latest_frame.put
-
-        def put_and_pause(index, frame):
-            put(index, frame)
-            if index >= 3:
-                plan.runner.pause()
-
-        plan.latest_frame.put = put_and_pause
-        started.append(plan)
-        return plan
-
-    tab._run_capture_plan = pausing_run
-    tab.capture_button.click()
-    qtbot.waitUntil(lambda: bool(started) and started[0].paused or "c00000" in tab.status.text(),
-                    timeout=90000)
-    assert started, tab.status.text()
-    tab._run_capture_plan = run_capture_plan
-    tab.cancel_button.click()
+    capture.capture_button.click()
+    run = tab.model.run
+    # pause once the captures (after the probe's 34 frames) have stored 4 frames
+    qtbot.waitUntil(lambda: run.latest_frame.get()[0] >= 37, timeout=90000)
+    run.pause()
+    qtbot.waitUntil(lambda: run.paused, timeout=5000)
+    capture.cancel_button.click()
     qtbot.waitUntil(lambda: bool(stopped), timeout=20000)
-    assert tab.resume_button.isEnabled()
-    session = tab._session
+    assert capture.resume_button.isEnabled()
+    session = tab.model.session
     partial = open_session(session)
-    assert not partial.complete and partial.frames_written >= 4
+    assert not partial.complete and partial.frames_written >= 38
     frames_before = partial.frames_written
     with qtbot.waitSignal(tab.fit_done, timeout=120000):
-        tab.resume_button.click()
+        capture.resume_button.click()
     done = open_session(session)
     assert done.complete
-    planned = 2 * (1 + tab.sheets_spin.value())
+    planned = 2 * (1 + 16) + 2 * (1 + target.sheets_spin.value())
     assert done.frames_written == planned          # nothing captured twice, nothing missing
     assert [r["frame"] for r in done.frame_records] == list(range(planned))
     assert frames_before < planned
-    truth = tab._report["ground_truth"]
+    truth = tab.model.report["ground_truth"]
     assert truth["triangulation_error_mm"] <= 0.05
-    tab.to_validation_button.click()
+    tab.results_page.to_validation_button.click()
     assert tab.stack.currentIndex() == 3
     with qtbot.waitSignal(tab.validation_done, timeout=120000) as blocker:
-        tab.validate_button.click()
+        tab.validation_page.validate_button.click()
     report = blocker.args[0]
     assert report["true_radius_mm"] == 20.0
     assert abs(report["radius_error_mm"]) <= 0.1 and report["rms_mm"] <= 0.4
-    assert "radius" in tab.validation_label.text()
+    assert "radius" in tab.validation_page.label.text()
+    validation = open_session(report["session"])
+    assert validation.path.name.startswith("validation-")      # in the sessions folder

@@ -7,7 +7,7 @@ from PySide6.QtCore import Qt
 
 from app.tabs import TABS
 from devices.profile import ROLES
-from widgets.common.tasks import Progress
+from widgets.common.tasks import TaskProgress
 
 EXPECTED_TABS = ["Scanner calibration", "Space-time viewer", "BRRDF planning", "Wave synthesis"]
 
@@ -48,7 +48,7 @@ def test_task_panel_shows_progress_and_cancels(qtbot, studio):
 
     def job():
         for i in range(1000):
-            yield Progress(min(i / 10, 0.5), f"frame {i}")
+            yield TaskProgress(min(i / 10, 0.5), f"frame {i}")
             if release.wait(0.01):
                 return
 

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from widgets.common.tasks import Progress, TaskManager
+from widgets.common.tasks import TaskCancelled, TaskManager, TaskProgress
 
 
 @pytest.fixture
@@ -27,7 +27,7 @@ def test_plain_function_returns_on_gui_thread(qtbot, tasks):
         seen["value"] = value
         seen["receiver"] = threading.current_thread()
 
-    task = tasks.submit(work, 2, 3, on_return=on_return, start=False)
+    task = tasks.submit(work, args=(2, 3), on_return=on_return, start=False)
     with qtbot.waitSignal(task.finished, timeout=5000):
         task.start()
     qtbot.waitUntil(lambda: "value" in seen)
@@ -41,7 +41,7 @@ def test_generator_progress_and_yields(qtbot, tasks):
 
     def work():
         for i in range(4):
-            yield Progress((i + 1) / 4, f"step {i + 1}")
+            yield TaskProgress((i + 1) / 4, f"step {i + 1}")
             yield i * 10
         return "finished"
 
@@ -65,7 +65,7 @@ def test_cancel_stops_a_generator_at_its_next_yield_and_runs_its_finally(qtbot, 
             while True:
                 steps.append(1)
                 time.sleep(0.01)
-                yield Progress(None, "working")
+                yield TaskProgress(None, "working")
         finally:
             cleaned.set()
 
@@ -89,7 +89,7 @@ def test_plain_function_with_control_sees_cancel(qtbot, tasks):
             control.raise_if_cancelled()
             time.sleep(0.005)
 
-    task = tasks.submit(work)
+    task = tasks.submit(work, with_control=True)
     assert started.wait(5)
     with qtbot.waitSignal(task.cancelled, timeout=5000):
         task.cancel()
@@ -115,7 +115,7 @@ def test_exception_reaches_errored_and_task_failed_with_traceback(qtbot, tasks):
 
 def test_idle_signal_after_last_task(qtbot, tasks):
     gate = threading.Event()
-    first = tasks.submit(gate.wait, 5)
+    first = tasks.submit(gate.wait, args=(5,))
     second = tasks.submit(lambda: 1, start=False)
     with qtbot.waitSignal(second.finished, timeout=5000):
         second.start()
@@ -123,3 +123,65 @@ def test_idle_signal_after_last_task(qtbot, tasks):
     with qtbot.waitSignal(tasks.idle, timeout=5000):
         gate.set()
     assert tasks.active == []
+
+
+def test_the_functions_own_arguments_never_clash_with_the_tasks_options(qtbot, tasks):
+    """A function with parameters named like the options (name, start, control) is submitted
+    with its own values; the control object only goes to a task that asks for it."""
+    seen = {}
+
+    def work(name, start, control="not a task control"):
+        seen.update(name=name, start=start, control=control)
+        return name
+
+    task = tasks.submit(work, args=("sweep",), kwargs={"start": 7}, name="clash", start=False)
+    with qtbot.waitSignal(task.finished, timeout=5000):
+        task.start()
+    assert seen == {"name": "sweep", "start": 7, "control": "not a task control"}
+    assert task.name == "clash" and task.result == "sweep"
+
+
+def test_tasks_run_on_a_bounded_pool(qtbot):
+    manager = TaskManager(workers=2)
+    gate = threading.Event()
+    names = set()
+
+    def work():
+        names.add(threading.current_thread().name)
+        gate.wait(5)
+
+    blocked = [manager.submit(work) for _ in range(3)]
+    qtbot.waitUntil(lambda: len(names) == 2, timeout=5000)
+    time.sleep(0.05)
+    assert len(names) == 2, "a third worker started although the pool holds two"
+    gate.set()
+    qtbot.waitUntil(lambda: all(t.state == "done" for t in blocked), timeout=5000)
+    assert all(name.startswith("task-worker") for name in names)
+    assert manager.shutdown(5.0)
+
+
+def test_any_cancellation_exception_ends_a_cancelled_task_as_cancelled(qtbot, tasks):
+    """Cancellation is recognised by the Cancelled base class (devices, tasks, plans)."""
+    from devices.errors import DeviceCancelled
+
+    started = threading.Event()
+
+    def work():
+        started.set()
+        time.sleep(0.05)
+        raise DeviceCancelled("move cancelled", port="sim://rig")
+
+    task = tasks.submit(work, start=False)
+    with qtbot.waitSignal(task.finished, timeout=5000):
+        task.start()
+        assert started.wait(5)
+        task.cancel()
+    assert task.state == "cancelled"
+
+    def raises_task_cancelled():
+        raise TaskCancelled("stopped")
+
+    task = tasks.submit(raises_task_cancelled, start=False)
+    with qtbot.waitSignal(task.finished, timeout=5000):
+        task.start()
+    assert task.state == "cancelled"

@@ -15,12 +15,15 @@ from devices.errors import DeviceError
 from devices.manager import DeviceManager
 from devices.profile import DeviceProfile, load_profile
 from devices.registry import PluginInfo, discover
+from devices.workflows.studio import StudioState
+from widgets.common.jobs import TaskJobs
 from widgets.common.notifications import Notifier
 from widgets.common.tasks import Task, TaskManager
 
 log = logging.getLogger(__name__)
 
 SETTINGS_ORGANISATION = "LightTransportStudio"
+SESSIONS_SETTING = "sessions/folder"
 SETTINGS_APPLICATION = "ltstudio"
 
 
@@ -115,6 +118,20 @@ class StudioContext:
     notifier: Notifier
     settings: QSettings
     plugins: dict[str, PluginInfo]
+    studio: StudioState = None       # shared calibration and camera streams (built by default)
+    jobs: TaskJobs = None            # the workflow models' background work, as tasks
+
+    def __post_init__(self) -> None:
+        if self.studio is None:
+            self.studio = StudioState(self.devices.manager)
+        if self.jobs is None:
+            self.jobs = TaskJobs(self)
+
+    @property
+    def sessions_folder(self) -> str | None:
+        """The sessions folder the user chose (setting ``sessions/folder``), if any."""
+        value = self.settings.value(SESSIONS_SETTING)
+        return str(value) if value else None
 
     def shutdown(self, timeout_s: float = 10.0) -> bool:
         ok = self.tasks.shutdown(timeout_s)

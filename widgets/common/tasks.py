@@ -1,41 +1,54 @@
 """One mechanism for background work in the whole studio.
 
-A plain function or a generator runs on a worker thread; its return value, its yields, its
-progress and its exceptions come back as Qt signals, delivered on the GUI thread. A generator's
-every ``yield`` is a point where cancel takes effect; yield a `Progress` to move the task's
-progress bar. Connect to a task's signals before calling `Task.start` (the manager's
+A plain function or a generator runs on a worker of a bounded pool; its return value, its
+yields, its progress and its exceptions come back as Qt signals, delivered on the GUI thread. A
+generator's every ``yield`` is a point where cancel takes effect; yield a `TaskProgress` to move
+the task's progress bar. Connect to a task's signals before calling `Task.start` (the manager's
 `TaskManager.submit` does both for you: it connects the callbacks you pass, then starts).
+
+The submitted function's own arguments travel in ``args`` and ``kwargs``, apart from the task's
+options (as superqt's ``create_worker`` keeps them apart), so a function with a ``name`` or
+``start`` parameter can be submitted. A function gets a `TaskControl` (progress, cancel) only
+when submitted with ``with_control=True``.
 """
 from __future__ import annotations
 
 import inspect
 import itertools
 import logging
+import os
 import threading
 import traceback
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 from PySide6.QtCore import QObject, Signal
 
+from processing.cancellation import Cancelled
+
 log = logging.getLogger(__name__)
+
+#: Workers of the pool: plans, live streams and computations run side by side; more would
+#: only compete for the machine's cores.
+POOL_WORKERS = max(6, 2 * (os.cpu_count() or 2))
 
 
 @dataclass(frozen=True)
-class Progress:
+class TaskProgress:
     """Yield this from a task generator: ``fraction`` in 0…1 (or ``None`` for busy) and a message."""
 
     fraction: float | None
     message: str = ""
 
 
-class TaskCancelled(Exception):
+class TaskCancelled(Cancelled):
     """Raised inside a plain-function task that checks `TaskControl.raise_if_cancelled`."""
 
 
 class TaskControl:
-    """Handed to task functions that take a ``control`` keyword: progress and cancel for plain functions."""
+    """Handed to task functions submitted with ``with_control=True``: progress and cancel."""
 
     def __init__(self, task: "Task"):
         self._task = task
@@ -73,16 +86,17 @@ class Task(QObject):
     _ids = itertools.count(1)
 
     def __init__(self, fn: Callable[..., Any], args: tuple = (), kwargs: dict | None = None, *,
-                 name: str = "", cancellable: bool = True,
+                 name: str = "", with_control: bool = False, cancellable: bool = True,
                  on_cancel: Callable[[], None] | None = None,
                  pause_hooks: tuple[Callable[[], None], Callable[[], None]] | None = None,
-                 parent: QObject | None = None):
+                 pool: ThreadPoolExecutor | None = None, parent: QObject | None = None):
         super().__init__(parent)
         #: (pause, resume) callables for work that can pause (plans); ``None`` otherwise
         self.pause_hooks = pause_hooks
         self.id = next(Task._ids)
-        self.fn, self.args, self.kwargs = fn, args, dict(kwargs or {})
+        self.fn, self.args, self.kwargs = fn, tuple(args), dict(kwargs or {})
         self.name = name or getattr(fn, "__name__", "task")
+        self.with_control = with_control
         self.cancellable = cancellable
         self.state = "pending"
         self.result: Any = None
@@ -91,7 +105,9 @@ class Task(QObject):
         self.fraction: float | None = None
         self._on_cancel = on_cancel
         self._cancel_event = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._done = threading.Event()
+        self._started = False
+        self._pool = pool
         self.progress.connect(self._remember_progress)
 
     def _remember_progress(self, fraction: float, message: str) -> None:
@@ -100,15 +116,25 @@ class Task(QObject):
 
     @property
     def running(self) -> bool:
-        return self.state in ("pending", "running") and self._thread is not None
+        return self.state in ("pending", "running") and self._started
 
     def start(self) -> None:
-        if self._thread is not None:
+        if self._started:
             raise RuntimeError(f"task {self.name!r} was already started")
-        self._thread = threading.Thread(target=self._run, name=f"task-{self.id}-{self.name}",
-                                        daemon=True)
+        self._started = True
         self.state = "running"
-        self._thread.start()
+        if self._pool is None:
+            threading.Thread(target=self._run, name=f"task-{self.id}-{self.name}",
+                             daemon=True).start()
+            return
+        try:
+            self._pool.submit(self._run)
+        except RuntimeError:            # the studio is shutting down: the work never starts
+            log.info("task %s not started: the task manager has shut down", self.name)
+            self.state = "cancelled"
+            self._done.set()
+            self.cancelled.emit()
+            self.finished.emit()
 
     def cancel(self) -> None:
         """Ask the task to stop at its next yield (or through its ``on_cancel`` hook)."""
@@ -122,23 +148,16 @@ class Task(QObject):
                 log.exception("cancel hook of task %s failed", self.name)
 
     def join(self, timeout: float | None = None) -> bool:
-        """Wait for the worker thread (for shutdown and tests, never from a slot)."""
-        if self._thread is None:
+        """Wait for the work to end (for shutdown and tests, never from a slot)."""
+        if not self._started:
             return True
-        self._thread.join(timeout)
-        return not self._thread.is_alive()
-
-    def _wants_control(self) -> bool:
-        try:
-            return "control" in inspect.signature(self.fn).parameters
-        except (TypeError, ValueError):
-            return False
+        return self._done.wait(timeout)
 
     def _run(self) -> None:
         self.started.emit()
         try:
             kwargs = dict(self.kwargs)
-            if self._wants_control():
+            if self.with_control:
                 kwargs["control"] = TaskControl(self)
             outcome = self.fn(*self.args, **kwargs)
             if inspect.isgenerator(outcome):
@@ -149,17 +168,16 @@ class Task(QObject):
             else:
                 self.result, self.state = outcome, "done"
                 self.returned.emit(outcome)
-        except TaskCancelled:
-            self.state = "cancelled"
-            self.cancelled.emit()
         except BaseException as exc:  # noqa: BLE001 - every failure must reach the user
-            if self._cancel_event.is_set() and _is_cancellation(exc):
+            if isinstance(exc, Cancelled) and (self._cancel_event.is_set()
+                                               or isinstance(exc, TaskCancelled)):
                 self.state = "cancelled"
                 self.cancelled.emit()
             else:
                 self.error, self.state = exc, "failed"
                 self.errored.emit(exc, traceback.format_exc())
         finally:
+            self._done.set()
             self.finished.emit()
 
     def _drive(self, generator) -> Any:
@@ -169,7 +187,7 @@ class Task(QObject):
                     generator.close()
                     return None
                 value = next(generator)
-                if isinstance(value, Progress):
+                if isinstance(value, TaskProgress):
                     self.progress.emit(-1.0 if value.fraction is None else value.fraction,
                                        value.message)
                 else:
@@ -178,12 +196,8 @@ class Task(QObject):
             return stop.value
 
 
-def _is_cancellation(exc: BaseException) -> bool:
-    return type(exc).__name__ in ("DeviceCancelled", "PlanCancelled", "TaskCancelled")
-
-
 class TaskManager(QObject):
-    """Starts tasks, keeps the list the task panel shows, and reports failures.
+    """Starts tasks on a bounded pool, keeps the list the task panel shows, reports failures.
 
     ``task_failed`` carries (task, exception, traceback) for the notification channel.
     """
@@ -193,29 +207,35 @@ class TaskManager(QObject):
     task_failed = Signal(object, object, str)
     idle = Signal()                      # no task is running any more
 
-    def __init__(self, parent: QObject | None = None):
+    def __init__(self, parent: QObject | None = None, *, workers: int = POOL_WORKERS):
         super().__init__(parent)
         self.tasks: list[Task] = []
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="task-worker")
 
     @property
     def active(self) -> list[Task]:
         return [t for t in self.tasks if t.state in ("pending", "running")]
 
-    def submit(self, fn: Callable[..., Any], *args: Any, name: str = "",
-               cancellable: bool = True, on_cancel: Callable[[], None] | None = None,
+    def submit(self, fn: Callable[..., Any], *, args: tuple = (), kwargs: dict | None = None,
+               name: str = "", with_control: bool = False, cancellable: bool = True,
+               on_cancel: Callable[[], None] | None = None,
                pause_hooks: tuple[Callable[[], None], Callable[[], None]] | None = None,
                on_return: Callable[[Any], None] | None = None,
                on_yield: Callable[[Any], None] | None = None,
                on_error: Callable[[BaseException, str], None] | None = None,
                on_progress: Callable[[float, str], None] | None = None,
-               report_errors: bool = True, start: bool = True, **kwargs: Any) -> Task:
+               on_cancelled: Callable[[], None] | None = None,
+               report_errors: bool = True, start: bool = True) -> Task:
         """Run ``fn(*args, **kwargs)`` in the background; callbacks run on the GUI thread.
 
-        With ``start=False`` the task is registered but not started: connect to its signals,
-        then call ``task.start()`` (signals emitted before a connection are not replayed).
+        ``with_control=True`` adds ``control=TaskControl`` to the call. With ``start=False`` the
+        task is registered but not started: connect to its signals, then call ``task.start()``
+        (signals emitted before a connection are not replayed). Errors also go to
+        ``task_failed`` (the notification panel) unless ``report_errors`` is false.
         """
-        task = Task(fn, args, kwargs, name=name, cancellable=cancellable, on_cancel=on_cancel,
-                    pause_hooks=pause_hooks, parent=self)
+        task = Task(fn, args, kwargs, name=name, with_control=with_control,
+                    cancellable=cancellable, on_cancel=on_cancel, pause_hooks=pause_hooks,
+                    pool=self._pool, parent=self)
         if on_return is not None:
             task.returned.connect(on_return)
         if on_yield is not None:
@@ -224,6 +244,8 @@ class TaskManager(QObject):
             task.progress.connect(on_progress)
         if on_error is not None:
             task.errored.connect(on_error)
+        if on_cancelled is not None:
+            task.cancelled.connect(on_cancelled)
         if report_errors:
             task.errored.connect(lambda exc, tb, t=task: self.task_failed.emit(t, exc, tb))
         task.finished.connect(lambda t=task: self._on_finished(t))
@@ -234,7 +256,6 @@ class TaskManager(QObject):
         return task
 
     def _on_finished(self, task: Task) -> None:
-        task.join(1.0)
         self.task_finished.emit(task)
         if not self.active:
             self.idle.emit()
@@ -247,10 +268,14 @@ class TaskManager(QObject):
             task.deleteLater()
 
     def shutdown(self, timeout_s: float = 10.0) -> bool:
-        """Cancel every running task and join its thread; True when all ended in time."""
+        """Cancel every running task, wait for them and stop the pool; True when all ended."""
         for task in self.active:
             task.cancel()
         ok = True
         for task in list(self.tasks):
             ok &= task.join(timeout_s)
+        if ok:
+            self._pool.shutdown(wait=True)
+        else:
+            self._pool.shutdown(wait=False, cancel_futures=True)
         return ok

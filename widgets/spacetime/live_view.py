@@ -1,16 +1,23 @@
-"""A camera image shown at GUI rate: pyqtgraph ImageItem with fixed levels.
+"""A camera image shown at GUI rate: pyqtgraph ImageItem with fixed levels, and the pacing
+of the views' redraws.
 
 The view never waits for frames: a QTimer pulls the newest frame from a `FrameSource`
-(anything with ``get() -> (index, frame)``) and only redraws when the index changed.
+(anything with ``get() -> (index, frame)``) and only redraws when the index changed. The
+source is the live stream's or the sweep's mailbox, or — browsing a stack — `StackFrames`,
+the stack's frame at the t cursor. `DisplayPacer` keeps the views within their share of the
+GUI thread while a sweep records.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QLabel, QVBoxLayout, QWidget
+
+from devices.protocols import Frame, FrameMetadata
 
 DISPLAY_INTERVAL_MS = 40          # 25 Hz
 #: While a sweep records, the views may use at most this fraction of the GUI thread (their
@@ -22,6 +29,50 @@ MAX_INTERVAL_MS = 500
 
 class FrameSource(Protocol):
     def get(self) -> tuple[int, object | None]: ...
+
+
+class DisplayPacer:
+    """The refresh interval: the normal rate when browsing; while a sweep records, slow enough
+    that the views (their Python work and painting) take at most DISPLAY_BUDGET of the GUI
+    thread — GUI rate, never camera rate."""
+
+    def __init__(self) -> None:
+        self.cost_s = 0.0              # smoothed cost of one refresh
+
+    def interval_ms(self, cost_s: float, *, recording: bool) -> int:
+        if not recording:
+            return DISPLAY_INTERVAL_MS
+        self.cost_s = 0.7 * self.cost_s + 0.3 * cost_s
+        return int(np.clip(1000.0 * self.cost_s / DISPLAY_BUDGET, DISPLAY_INTERVAL_MS,
+                           MAX_INTERVAL_MS))
+
+
+class StackFrames:
+    """A `FrameSource` of a stack's frame at the t cursor (index: t), with its sheet and angle.
+
+    ``current`` returns (stack, sweep, t) or None; the frame is copied only when they change.
+    """
+
+    def __init__(self, current: Callable[[], tuple | None]):
+        self._current = current
+        self._stack = None
+        self._t = -1
+        self._frame: Frame | None = None
+
+    def get(self) -> tuple[int, Frame | None]:
+        current = self._current()
+        if current is None:
+            return -1, None
+        stack, sweep, t = current
+        if stack is not self._stack or t != self._t:
+            image = stack.frame(t)
+            extra = {}
+            if sweep is not None and t < len(sweep.sheets):
+                extra = {"sheet": float(sweep.sheets[t]), "turntable_angle_rad": sweep.angle_rad}
+            self._frame = None if image is None else Frame(image, FrameMetadata(t, 0.0, 0.0,
+                                                                                extra=extra))
+            self._stack, self._t = stack, t
+        return t, self._frame
 
 
 class LiveImageView(QWidget):
@@ -58,6 +109,10 @@ class LiveImageView(QWidget):
         self._shown_index = -1
         if source is not None and not self.timer.isActive():
             self.timer.start()
+
+    @property
+    def source(self) -> FrameSource | None:
+        return self._source
 
     @property
     def shown_index(self) -> int:

@@ -15,7 +15,7 @@ import pyqtgraph as pg
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-from widgets.spacetime.stack import SpaceTimeStack, slice_gradients
+from processing.spacetime.stack import SpaceTimeStack, slice_gradients
 
 POINT_BRUSH = pg.mkBrush(255, 40, 40, 220)
 

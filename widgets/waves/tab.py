@@ -28,8 +28,8 @@ from processing.waves.actuators import (
     ActuatorProfile, ActuatorProfileError, actuator_names, load_actuator, save_actuator,
 )
 from processing.waves.characterisation import gain_table
-from processing.io.atomic import atomic_write_text
 from processing.io.memory import MemorySink
+from processing.waves.presets import read_preset, write_preset
 from processing.waves.preview import Preview, compute_preview
 from processing.waves.synthesis import SynthesisPlan, frequency_verdict, plan_synthesis
 from widgets.common.workflow_tab import WorkflowTab
@@ -39,42 +39,11 @@ log = logging.getLogger(__name__)
 ALPHA_MAX = 0.3
 SLIDER_STEPS = 3000                     # α resolution 1e-4
 SIM_SINK = "Simulated sink (virtual ripple tank)"
-PRESET_FORMAT = 1
 
 
 def user_actuator_dir() -> Path:
     base = QStandardPaths.writableLocation(QStandardPaths.AppConfigLocation)
     return Path(base or Path.home() / ".config" / "ltstudio") / "actuators"
-
-
-def write_preset(path: Path, data: dict[str, Any]) -> None:
-    """Write a preset (JSON) atomically."""
-    atomic_write_text(path, json.dumps({"format": PRESET_FORMAT, **data}, indent=2))
-
-
-def read_preset(path: Path) -> dict[str, Any]:
-    """Read and check a preset; `ValueError` names the file and the field."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable preset ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != PRESET_FORMAT:
-        raise ValueError(f"{path}: field format must be {PRESET_FORMAT}")
-    for key in ("alpha_x", "alpha_y", "level"):
-        value = data.get(key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-            raise ValueError(f"{path}: field {key} must be a number >= 0, got {value!r}")
-    terms = data.get("terms")
-    if isinstance(terms, bool) or not isinstance(terms, int) or not 1 <= terms <= 16:
-        raise ValueError(f"{path}: field terms must be an integer 1 … 16, got {terms!r}")
-    for key in ("frequencies_x_hz", "frequencies_y_hz"):
-        values = data.get(key)
-        if values is not None and (not isinstance(values, list) or not all(
-                isinstance(v, (int, float)) and v > 0 for v in values)):
-            raise ValueError(f"{path}: field {key} must be a list of positive frequencies")
-    if not isinstance(data.get("actuator", ""), str):
-        raise ValueError(f"{path}: field actuator must be a profile name")
-    return data
 
 
 class AlphaControl(QWidget):
@@ -455,9 +424,9 @@ class WavesTab(WorkflowTab):
             return
         plan = self.playable_plan()
         task = self.context.tasks.submit(
-            compute_preview, plan, name="Wave preview", start=False,
-            checker_pitch_mm=self.actuator.checker_pitch_mm,
-            checker_distance_mm=self.actuator.checker_distance_mm)
+            compute_preview, args=(plan,), name="Wave preview", start=False,
+            kwargs={"checker_pitch_mm": self.actuator.checker_pitch_mm,
+                    "checker_distance_mm": self.actuator.checker_distance_mm})
         task.returned.connect(self._show_preview)
         task.finished.connect(self._preview_finished)
         self._preview_task = task

@@ -10,7 +10,7 @@ import pytest
 from devices.errors import DeviceCancelled, DeviceDisconnected, DeviceNotConnected, DeviceTimeout
 from devices.plans.library import make_plan
 from devices.plans.runner import (
-    FrameCaptured, Paused, PlanRunner, Progress, Resumed, StepFinished, StepStarted,
+    FrameCaptured, Paused, PlanProgress, PlanRunner, Resumed, StepFinished, StepStarted,
 )
 from devices.plans.steps import (
     Capture, Checkpoint, Home, MoveTurntable, SetExposure, SetFilter, SetLaser, SetLight, SetSheet,
@@ -138,8 +138,11 @@ class RecordingWriter:
         self.frames_written += 1
         return self.frames_written - 1
 
-    def log_step(self, step_index, kind, params=None):
+    def log_step(self, step_index, kind, params=None, result=None):
         self.calls.append(("step", step_index, kind, dict(params or {})))
+
+    def record_decision(self, name, value):
+        self.calls.append(("decision", name, value))
 
     def finish(self, steps):
         self.calls.append(("finish", steps))
@@ -192,7 +195,7 @@ def test_a_sweep_runs_every_step_and_ends_with_the_laser_off():
     assert outcome.frames == 6 == devices["camera"].snaps
     assert [e.index for e in events if isinstance(e, StepStarted)] == list(range(len(steps)))
     assert [e.index for e in events if isinstance(e, StepFinished)] == list(range(len(steps)))
-    assert [e.done for e in events if isinstance(e, Progress)] == list(range(len(steps) + 1))
+    assert [e.done for e in events if isinstance(e, PlanProgress)] == list(range(len(steps) + 1))
     assert [e.index for e in events if isinstance(e, FrameCaptured)] == list(range(6))
     assert not devices["sheet_projector"].laser_on
     assert journal[-2:] == [("sheet_projector", "set_laser", False), ("turntable", "stop", None)]
@@ -423,3 +426,99 @@ def test_a_device_error_keeps_what_was_acquired_and_the_run_resumes(tmp_path):
     reader = open_session(path)
     assert reader.complete and reader.frames_written == 5 and reader.verify().ok
     assert [int(reader.read_frame(i)[0, 0]) for i in range(5)] == [1, 2, 1, 2, 3]
+
+
+# --- adaptive plans ----------------------------------------------------------------------------
+
+def adaptive_plan(threshold: int):
+    """Captures until a frame's pixel reaches ``threshold``, then moves by what it saw."""
+    from devices.plans.steps import Decision
+
+    seen = []
+    yield SetLaser(True)
+    while True:
+        result = yield Capture("probe")
+        if result.dry:
+            yield Decision("probes", 3, estimated=True)
+            count = 3
+            break
+        seen.append(int(result.image[0, 0]))
+        if seen[-1] >= threshold:
+            yield Decision("probes", len(seen))
+            count = len(seen)
+            break
+    arrived = yield MoveTurntable(0.1 * count)
+    yield SetSheet(round(arrived.angle_rad * 100))
+    yield Capture("after")
+    yield SetLaser(False)
+
+
+def test_a_plan_receives_each_steps_result_and_decides_from_it():
+    journal: list = []
+    devices = make_rig(journal)
+    writer = RecordingWriter()
+    outcome = PlanRunner(devices, writer).run(adaptive_plan(4))
+    assert outcome.completed and outcome.frames == 5        # probes 1, 2, 3, 4, then "after"
+    assert ("decision", "probes", 4) in writer.calls
+    assert devices["turntable"].angle_rad == pytest.approx(0.4)
+    assert devices["sheet_projector"].sheet == 40           # from the move's reported angle
+    assert outcome.total_steps == outcome.steps_done == 1 + 4 + 1 + 3 + 1
+
+
+def test_dry_run_feeds_stand_in_readings_and_says_the_counts_are_estimates():
+    from devices.plans.library import dry_run
+
+    summary = dry_run(adaptive_plan(4))
+    assert summary.captures == 2 and summary.counts_estimated
+    assert summary.estimate_notes == ("probes: assumed 3 until measured",)
+    assert set(summary.roles) == {"camera", "sheet_projector", "turntable"}
+    plain = dry_run(make_plan({"name": "sweep", "params": {"sheets": 3}}))
+    assert not plain.counts_estimated and plain.estimate_notes == ()
+
+
+def test_resume_replays_the_log_and_takes_the_same_decisions(tmp_path):
+    """Interrupted after the probes: the replay feeds the stored frames back, the plan decides
+    the same, and only the rest runs on the devices."""
+    from devices.plans.replay import StepReplay
+
+    path = tmp_path / "session"
+    writer = SessionWriter.create(path, profile={}, plan={"name": "adaptive"}, capacity=8)
+    journal: list = []
+    devices = make_rig(journal, fail_at_snap=5)            # the camera fails at "after"
+    with pytest.raises(DeviceDisconnected):
+        PlanRunner(devices, writer).run(adaptive_plan(4))
+    reader = open_session(path)
+    assert reader.frames_written == 4 and reader.plan["probes"] == 4
+    assert [r["kind"] for r in reader.records][-3:] == ["decision", "move_turntable", "set_sheet"]
+    assert reader.records[-2]["result"] == {"angle_rad": pytest.approx(0.4)}
+
+    journal = []
+    devices = make_rig(journal)
+    writer = SessionWriter.reopen(path, capacity=8)
+    outcome = PlanRunner(devices, writer).run(adaptive_plan(4),
+                                              replay=StepReplay.from_session(reader))
+    assert outcome.completed and outcome.frames == 1
+    snaps = [entry for entry in journal if entry[1] == "snap"]
+    assert len(snaps) == 1, "nothing already stored is captured again"
+    # state re-applied before the rest: laser, turntable at the decided angle, the sheet
+    assert devices["turntable"].angle_rad == pytest.approx(0.4)
+    assert devices["sheet_projector"].sheet == 40
+    final = open_session(path)
+    assert final.complete and final.frames_written == 5 and final.verify().ok
+
+
+def test_a_plan_that_no_longer_yields_the_logged_steps_is_refused(tmp_path):
+    from devices.plans.replay import PlanReplayError, StepReplay
+
+    path = tmp_path / "session"
+    writer = SessionWriter.create(path, profile={}, plan={"name": "adaptive"}, capacity=8)
+    with pytest.raises(DeviceDisconnected):
+        PlanRunner(make_rig([], fail_at_snap=5), writer).run(adaptive_plan(4))
+    reader = open_session(path)
+    journal: list = []
+    writer = SessionWriter.reopen(path, capacity=8)
+    with pytest.raises(PlanReplayError, match="cannot be resumed safely"):
+        PlanRunner(make_rig(journal), writer).run(adaptive_plan(3),     # another threshold
+                                                  replay=StepReplay.from_session(reader))
+    assert not any(entry[1] in ("snap", "move_to") for entry in journal), \
+        "no device moves when the replay does not match"

@@ -127,5 +127,5 @@ def test_calibration_file_refusals(tmp_path):
     np.savez(tmp_path / "missing.npz", **missing)
     with pytest.raises(CalibrationError, match="missing field.*sheet_coefficients"):
         load_calibration(tmp_path / "missing.npz")
-    with pytest.raises(CalibrationError, match="no such calibration file"):
+    with pytest.raises(CalibrationError, match="nothing.npz: calibration file not found"):
         load_calibration(tmp_path / "nothing.npz")

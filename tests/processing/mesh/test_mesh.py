@@ -5,8 +5,9 @@ import tifffile
 
 from processing.mesh.export import read_mesh_file, write_depth_tiff, write_mesh
 from processing.mesh.icp import icp_transform
-from processing.mesh.merge import ScanMesh, merge_scans, to_object_frame, turntable_rotation
+from processing.mesh.merge import ScanMesh, merge_scans, to_object_frame
 from processing.mesh.organized import MeshError, mesh_organized_points
+from processing.rig.shapes import turntable_rotation
 
 
 def _grid(v, u, z):

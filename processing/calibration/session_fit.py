@@ -1,5 +1,5 @@
-"""Calibrate from a recorded session and write the calibration file: what ``ltstudio calibrate
-scanner`` and the wizard's fit step both run.
+"""Fit a recorded calibration session into a calibration file: what ``ltstudio calibrate
+scanner`` and the wizard's fit step both run, and the report both show (`report_lines`).
 
 Nothing is written unless the whole fit succeeds; the file is written atomically
 (`calibration_file.save_calibration`), so a failed or interrupted fit never leaves a file
@@ -8,32 +8,23 @@ that looks like a calibration.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from processing.calibration.calibration_file import save_calibration
+from processing.calibration.captures import SessionCaptures, load_session_captures
 from processing.calibration.errors import CalibrationError
 from processing.calibration.evaluation import ground_truth_report
 from processing.calibration.laser import laser_image_directions, projector_from_rig
-from processing.calibration.scanner import ScannerFit, calibrate_scanner
-from processing.calibration.session_captures import SessionCaptures, read_session_captures
+from processing.calibration.scanner_fit import ScannerFit, calibrate_scanner
 from processing.calibration.targets import TargetDefinition, load_target
-from processing.io.session import SessionError, open_session
-
-
-def load_session_captures(session: str | Path) -> SessionCaptures:
-    """`SessionCaptures` of a session folder; one-line `CalibrationError` when unreadable."""
-    try:
-        reader = open_session(session)
-    except (SessionError, OSError, ValueError) as exc:
-        raise CalibrationError(f"{session}: not a readable session: {exc}") from None
-    return read_session_captures(reader)
 
 
 def fit_captures(captures: SessionCaptures, *, target: str | Path | TargetDefinition | None = None,
                  sheet_edge: str = "falling", baseline: bool = True,
                  source: str = "") -> ScannerFit:
-    """`scanner.calibrate_scanner` on a session's captures, with the session's target."""
+    """`scanner_fit.calibrate_scanner` on a session's captures, with the session's target."""
     if isinstance(target, TargetDefinition):
         definition = target
     elif target is not None:
@@ -82,6 +73,47 @@ def fit_report(fit: ScannerFit, captures: SessionCaptures) -> dict[str, Any]:
                                                    baseline=fit.baseline)
         data["ground_truth"]["evaluation_s"] = round(time.perf_counter() - start, 3)
     return data
+
+
+def report_lines(report: Mapping[str, Any], *, emphasis: Callable[[str], str] | None = None,
+                 escape: Callable[[str], str] | None = None) -> list[str]:
+    """The fit report (`fit_report`, `fit_session`) as lines of text, one label per line.
+
+    ``ltstudio calibrate scanner`` prints them; the wizard shows them with the key figures
+    emphasised. ``escape`` is applied to all text (the wizard: ``html.escape``), then
+    ``emphasis`` wraps the key figures (the wizard: ``lambda s: f"<b>{s}</b>"``); both
+    default to leaving the text as it is.
+    """
+    def unchanged(text: str) -> str:
+        return text
+
+    plain, key = escape or unchanged, emphasis or unchanged
+
+    def line(*parts: str) -> str:
+        # parts alternate: plain text, key figure, plain text, …
+        return "".join(key(plain(part)) if k % 2 else plain(part) for k, part in enumerate(parts))
+
+    two = len(report["orientations_deg"]) == 2
+    lines = [line(f"calibration  {report['calibration']}")] if "calibration" in report else []
+    lines += [line("pixels       ", f"{report['pixels_calibrated']}", " calibrated"),
+              line(f"ray fit      RMS {report['ray_rms_mm']:.4f} mm" +
+                   ("  (0 with two orientations: a line through two points)" if two else "")),
+              line(f"sheets       {report['sheets']} used, model ", f"{report['model']}",
+                   f", RMS {report['sheet_rms_mm']:.4f} mm"),
+              line(f"             {report['model_reason']}"),
+              line(f"fit          {report['fit_s']:.2f} s")]
+    lines += [line(f"warning      {warning}") for warning in report["warnings"]]
+    truth = report.get("ground_truth")
+    if truth:
+        lines.append(line("ground truth ray error ", f"{truth['ray_error_mm']:.4f} mm",
+                          ", triangulation error ", f"{truth['triangulation_error_mm']:.4f} mm"))
+        base = truth.get("baseline")
+        if base:
+            lines.append(line(f"baseline     (pinhole + planar sheets) ray error "
+                              f"{base['ray_error_mm']:.4f} mm, triangulation error "
+                              f"{base['triangulation_error_mm']:.4f} mm "
+                              f"({base.get('triangulation_error_ratio', float('nan')):.1f}×)"))
+    return lines
 
 
 def fit_session(session: str | Path, out: str | Path, *,

@@ -1,4 +1,10 @@
-"""Calibration captures from a recorded session (plan ``calibration_captures``).
+"""The captures a scanner calibration is fitted from, grouped by turntable orientation.
+
+`OrientationCaptures` holds one orientation's frames: the target image (laser off, lit), the
+sheet images on the target (laser on) and an optional background. `group_captures` groups
+capture records (``{"frame": i, "metadata": {...}}``) into them, for a recorded session
+(`read_session_captures`, `load_session_captures`: plan ``calibration_captures``) as for an
+in-memory run (the sheet-range probe).
 
 Frames are grouped by their step-log metadata: ``role`` (``target``, ``sheet``, optionally
 ``background``: laser off under the sheet frames' light), ``angle_index``, ``angle_rad`` and
@@ -10,17 +16,39 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from processing.calibration.errors import CalibrationError
-from processing.calibration.scanner import OrientationCaptures
+from processing.calibration.laser import rig_from_profile
 from processing.calibration.targets import TargetDefinition, definition_from_rig_target
+
+
+@dataclass(frozen=True)
+class OrientationCaptures:
+    """The captures of one target orientation.
+
+    ``sheets`` maps the sheet index t to its frame; ``background`` is an optional laser-off
+    frame under the sheet frames' light (subtracted before the edge search).
+    """
+
+    angle_rad: float
+    target_image: np.ndarray
+    sheets: dict[float, np.ndarray]
+    background: np.ndarray | None = None
+    label: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.label or f"orientation {math.degrees(self.angle_rad):g}°"
 
 
 @dataclass
 class SessionCaptures:
+    """A recorded session's captures and what the session says about them."""
+
     captures: list[OrientationCaptures]
     target: TargetDefinition | None
     full_scale: float | None
@@ -66,17 +94,24 @@ def read_session_captures(reader) -> SessionCaptures:
                                    "mismatched resolution")
     captures, used, bit_depth = group_captures(records, reader.read_frame, str(reader.path))
     full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
-    try:
-        target = session_target(reader.attributes)
-    except CalibrationError:
-        raise
+    target = session_target(reader.attributes)
     params = (reader.attributes.get("plan") or {}).get("params") or {}
     sheet_count = params.get("sheet_count")
-    from processing.calibration.laser import rig_from_profile
     return SessionCaptures(captures, target, full_scale, (width, height),
                            reader.attributes.get("ground_truth"), used,
                            int(sheet_count) if isinstance(sheet_count, int) else None,
                            rig_from_profile(reader.attributes.get("profile")))
+
+
+def load_session_captures(session: str | Path) -> SessionCaptures:
+    """`SessionCaptures` of a session folder; one-line `CalibrationError` when unreadable."""
+    from processing.io.session import SessionError, open_session  # Zarr only when needed
+
+    try:
+        reader = open_session(session)
+    except (SessionError, OSError, ValueError) as exc:
+        raise CalibrationError(f"{session}: not a readable session: {exc}") from None
+    return read_session_captures(reader)
 
 
 def group_captures(records: list[dict[str, Any]], read_frame, source: str = "captures"

@@ -1,0 +1,31 @@
+"""Argument parsers the sub-commands share (each refuses bad text with a `CommandError`)."""
+from __future__ import annotations
+
+import math
+
+from app.commands import CommandError
+
+MIN_SIDE_PX, MAX_SIDE_PX = 8, 8192
+
+
+def parse_resolution(text: str, option: str = "--resolution") -> tuple[int, int]:
+    """``"1280x960"`` → (1280, 960); each side within 8 … 8192 pixels."""
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise CommandError(f"{option} {text!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
+    if not (MIN_SIDE_PX <= width <= MAX_SIDE_PX and MIN_SIDE_PX <= height <= MAX_SIDE_PX):
+        raise CommandError(f"{option} {text!r}: width and height must be "
+                           f"{MIN_SIDE_PX} … {MAX_SIDE_PX}")
+    return width, height
+
+
+def parse_degrees(text: str, option: str) -> list[float]:
+    """``"0,90,180"`` (degrees) → radians; at least one finite angle."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise CommandError(f"{option} {text!r}: expected degrees separated by commas") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise CommandError(f"{option} {text!r}: expected at least one finite angle")
+    return [math.radians(v) for v in values]

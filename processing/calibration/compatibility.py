@@ -1,0 +1,49 @@
+"""The one check that a scanner calibration fits the frames it is used with.
+
+A calibration holds a ray per pixel of one camera resolution, and sheet indices t of one sweep
+length (``metadata["sheet_count"]``). Used by ``reconstruct surface``, ``calibrate validate``,
+the space-time viewer and the wizard's validation, so every reader refuses a mismatch with the
+same one-line reason.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from processing.calibration.errors import CalibrationError
+
+
+class CalibrationMismatch(CalibrationError):
+    """The calibration is for another camera resolution or another sweep length."""
+
+
+def session_sheet_count(attributes: Mapping[str, Any]) -> int | None:
+    """Sheets of a full sweep of a session's projector (from its stored profile), if known."""
+    profile = attributes.get("profile") if isinstance(attributes, Mapping) else None
+    projector = profile.get("sheet_projector") if isinstance(profile, Mapping) else None
+    count = projector.get("sheet_count") if isinstance(projector, Mapping) else None
+    return count if isinstance(count, int) and not isinstance(count, bool) else None
+
+
+def calibration_mismatch(calibration, *, resolution: tuple[int, int] | None = None,
+                         sheet_count: int | None = None, calibration_name: str = "the calibration",
+                         data_name: str = "the frames") -> str | None:
+    """Why ``calibration`` does not fit frames of ``resolution`` (width, height) recorded with
+    ``sheet_count`` sheets per sweep, or ``None`` when it fits (unknown values are not checked)."""
+    if resolution is not None and tuple(calibration.resolution) != tuple(resolution):
+        cw, ch = calibration.resolution
+        return (f"{calibration_name} is for a {cw}×{ch} camera but {data_name} are "
+                f"{resolution[0]}×{resolution[1]}: use the calibration of this camera")
+    calibrated = calibration.metadata.get("sheet_count")
+    if sheet_count is not None and isinstance(calibrated, int) and calibrated != sheet_count:
+        return (f"{calibration_name}'s sheet index t runs over a {calibrated}-sheet sweep but "
+                f"{data_name} were scanned with {sheet_count} sheets per sweep; scan with the "
+                "calibration's sheet count")
+    return None
+
+
+def check_calibration_fits(calibration, **options: Any) -> None:
+    """`calibration_mismatch`, raised as `CalibrationMismatch`."""
+    problem = calibration_mismatch(calibration, **options)
+    if problem is not None:
+        raise CalibrationMismatch(problem)
