@@ -50,6 +50,9 @@ def register(subparsers) -> None:
                            "(falling: towards image right, the virtual rig)")
     scan.add_argument("--no-baseline", action="store_true",
                       help="skip the pinhole-camera / planar-sheet baseline")
+    scan.add_argument("--skip-damaged", action="store_true",
+                      help="leave out frames that are missing from the store or damaged "
+                           "(listed in the output) instead of refusing the session")
     scan.add_argument("--json", action="store_true", help="print JSON")
     scan.set_defaults(func=calibrate_scanner_command)
     val = sub.add_parser("validate", help="scan the built-in sphere, fit a sphere to the points: "
@@ -127,7 +130,8 @@ def calibrate_scanner_command(args: argparse.Namespace) -> int:
         from processing.calibration.session_fit import fit_session, report_lines
 
         result = fit_session(args.session, args.out, target=args.target,
-                             sheet_edge=args.sheet_edge, baseline=not args.no_baseline)
+                             sheet_edge=args.sheet_edge, baseline=not args.no_baseline,
+                             skip_damaged=args.skip_damaged)
     except (CalibrationError, WriteError) as exc:
         raise CommandError(str(exc)) from None
     emit(result, args.json, lambda data: "\n".join(report_lines(data)))

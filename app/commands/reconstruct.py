@@ -37,6 +37,9 @@ def register(subparsers) -> None:
                               "(or the active Client)")
     surface.add_argument("--icp", action="store_true",
                          help="refine the turntable alignment of the orientations by ICP")
+    surface.add_argument("--skip-damaged", action="store_true",
+                         help="leave out frames that are missing from the store or damaged "
+                              "(listed in the output) instead of refusing the session")
     surface.add_argument("--json", action="store_true", help="print JSON")
     surface.set_defaults(func=reconstruct_surface_command)
 
@@ -47,7 +50,8 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
     from processing.calibration.calibration_file import load_calibration
     from processing.calibration.errors import CalibrationError
     from processing.io.atomic import WriteError, atomic_path, check_writable
-    from processing.io.session import SessionError, open_session
+    from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
+    from processing.io.session import FrameError, SessionError, open_session
     from processing.mesh.export import MESH_FORMATS, write_depth_tiff, write_mesh
     from processing.mesh.merge import merge_scans, to_object_frame
     from processing.mesh.organized import MeshError
@@ -73,27 +77,22 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
     if reader.frames_written == 0 or reader.frame_shape is None:
         raise CommandError(f"{args.session}: the session has no frames")
     height, width = reader.frame_shape[:2]
-    if calibration.resolution != (width, height):
-        cw, ch = calibration.resolution
-        raise CommandError(f"{args.calibration}: the calibration is for a {cw}×{ch} camera but "
-                           f"{args.session} has {width}×{height} frames")
-    scan_sheets = _session_sheet_count(reader)
-    calibration_sheets = calibration.metadata.get("sheet_count")
-    if scan_sheets is not None and isinstance(calibration_sheets, int) \
-            and scan_sheets != calibration_sheets:
-        raise CommandError(f"{args.calibration}: the calibration's sheet index t runs over a "
-                           f"{calibration_sheets}-sheet sweep but {args.session} was scanned with "
-                           f"{scan_sheets} sheets per sweep; scan with the calibration's sheet count")
+    problem = calibration_mismatch(calibration, resolution=(width, height),
+                                   sheet_count=session_sheet_count(reader.attributes),
+                                   calibration_name=str(args.calibration),
+                                   data_name=f"the frames of {args.session}")
+    if problem:
+        raise CommandError(problem)
     if len(reader.frame_shape) != 2:
         raise CommandError(f"{args.session}: frames of shape {reader.frame_shape} are not "
                            "monochrome (V, U) images")
-    import zarr
-
-    from processing.io.session import FRAMES_NAME
-
-    frames = zarr.open_array(reader.path / FRAMES_NAME, mode="r")  # read range by range
+    frames = reader.frame_source()             # read range by range, every frame checked
+    skipped = reader.bad_frames() if args.skip_damaged else []
+    for index in skipped:
+        log.warning("%s: frame %d is missing or damaged: left out", args.session, index)
     try:
-        orientations = session_orientations(reader.frame_records)
+        records = [r for r in reader.frame_records if r["frame"] not in set(skipped)]
+        orientations = session_orientations(records)
         if not reader.complete:
             log.warning("%s: the session is incomplete; reconstructing the frames recorded",
                         args.session)
@@ -119,9 +118,11 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
                 depths = np.stack([o.sheet_depth for o in result.orientations])
                 write_depth_tiff(outputs.enter_context(atomic_path(args.depth_map)),
                                  depths[0] if len(depths) == 1 else depths)
-    except (DetectionError, MeshError, CalibrationError, WriteError) as exc:
+    except FrameError as exc:
+        raise CommandError(f"{exc} — reconstruct without it with --skip-damaged") from None
+    except (DetectionError, MeshError, CalibrationError, WriteError, SessionError) as exc:
         raise CommandError(str(exc)) from None
-    data = {"points": int(len(vertices)), "triangles": int(len(faces)),
+    data = {"skipped_frames": skipped, "points": int(len(vertices)), "triangles": int(len(faces)),
             "coverage": result.coverage, "seconds": result.seconds,
             "mvoxel_per_s": result.mvoxel_per_s, "orientations": len(result.orientations),
             "out": str(args.out),
@@ -137,11 +138,7 @@ def _text(data: dict) -> str:
              f"{data['mvoxel_per_s']:.1f} Mvoxel/s"]
     if data["depth_map"]:
         lines.append(f"depth maps: {data['depth_map']}")
+    if data["skipped_frames"]:
+        lines.append(f"left out {len(data['skipped_frames'])} missing or damaged frame(s): "
+                     f"{data['skipped_frames']}")
     return "\n".join(lines)
-
-
-def _session_sheet_count(reader) -> int | None:
-    """Sheets of a full sweep of the session's projector (from its stored profile), if known."""
-    projector = reader.attributes.get("profile", {}).get("sheet_projector", {})
-    count = projector.get("sheet_count") if isinstance(projector, dict) else None
-    return count if isinstance(count, int) else None

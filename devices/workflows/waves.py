@@ -200,7 +200,8 @@ class WaveWorkflow:
     Signals: ``request_changed(request)``, ``plan_changed(plan)`` (also ``verdict`` and
     ``playable`` are new), ``preview_ready(preview)``, ``actuator_changed(actuator)``,
     ``outputs_changed(outputs, message)``, ``stream_state_changed(state)``,
-    ``characterisation_changed(state)``, ``gain_table_written(path)``, ``exported(path)``,
+    ``characterisation_changed(state)``, ``characterisation_progress(fraction, text)``,
+    ``gain_table_written(path)``, ``exported(path)``,
     ``message(text, is_error)`` (one line for a status label) and ``failed(text)`` (every
     error, once, for the notification panel; those found while the model was built are in
     ``startup_problems``).
@@ -231,6 +232,7 @@ class WaveWorkflow:
         self.outputs_changed = Signal("waves.outputs_changed")
         self.stream_state_changed = Signal("waves.stream_state_changed")
         self.characterisation_changed = Signal("waves.characterisation_changed")
+        self.characterisation_progress = Signal("waves.characterisation_progress")
         self.gain_table_written = Signal("waves.gain_table_written")
         self.exported = Signal("waves.exported")
         self.message = Signal("waves.message")
@@ -838,7 +840,8 @@ class WaveWorkflow:
         self._characterisation_job = submit_plan_run(
             self.jobs, self.studio, run, "Actuator characterisation", on_done=recorded,
             on_error=failed, on_cancelled=cancelled,
-            on_progress=lambda _f, text: self._say(f"characterisation: {text}"),
+            on_progress=lambda fraction, text: self.characterisation_progress.emit(fraction,
+                                                                                  text),
             report_errors=False)
         return self._characterisation_job
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 import datetime as dt
 import json
 from dataclasses import dataclass, field
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +40,7 @@ from processing.calibration.rays import RayField
 from processing.calibration.sheets import SheetModel
 from processing.io.atomic import atomic_path
 from processing.io.files import one_line, read_npz_arrays
+from processing.version import software_version
 
 FORMAT_VERSION = 1
 #: Largest total degree x^ix·y^iy of a sheet term (the triangulation solves up to a cubic)
@@ -49,13 +49,6 @@ MAX_SHEET_DEGREE = 3
 MAX_SHEET_T_DEGREE = 6
 _KEYS = ("format_version", "ray_origin", "ray_direction", "ray_residual_mm",
          "sheet_exponents", "sheet_coefficients", "volume_bounds_mm", "metadata_json")
-
-
-def software_version() -> str:
-    try:
-        return importlib_metadata.version("light-transport-studio")
-    except importlib_metadata.PackageNotFoundError:
-        return "0+unknown"
 
 
 def _version_tuple(text: str) -> tuple[int, ...]:

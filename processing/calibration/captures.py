@@ -15,7 +15,7 @@ must name one.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +57,7 @@ class SessionCaptures:
     frames: dict[str, list[int]]          # orientation name → frame indices used
     sheet_count: int | None = None        # sheets of a full sweep (the plan's sheet_count)
     rig: dict[str, Any] | None = None     # the rig description the profile names (nominal)
+    skipped: list[int] = field(default_factory=list)   # missing/damaged frames left out
 
 
 def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
@@ -71,16 +72,22 @@ def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
     return None
 
 
-def read_session_captures(reader) -> SessionCaptures:
+def read_session_captures(reader, *, skip_damaged: bool = False) -> SessionCaptures:
     """Group a session's frames into `OrientationCaptures` (``reader``: a SessionReader).
+
+    A missing or damaged frame is refused with its index, or with ``skip_damaged`` left out
+    (listed in ``SessionCaptures.skipped``).
 
     Raises
     ------
     CalibrationError
-        No frames, no target frame, frames whose resolution differs from the camera's in the
-        stored profile.
+        No frames, no target frame, a missing or damaged frame, frames whose resolution differs
+        from the camera's in the stored profile.
     """
-    records = reader.frame_records
+    from processing.io.session import FrameError
+
+    skipped = reader.bad_frames() if skip_damaged else []
+    records = [r for r in reader.frame_records if r["frame"] not in set(skipped)]
     if not records:
         raise CalibrationError(f"{reader.path}: the session has no frames")
     shape = reader.frame_shape
@@ -92,7 +99,10 @@ def read_session_captures(reader) -> SessionCaptures:
             raise CalibrationError(f"{reader.path}: frames are {width}×{height} but the "
                                    f"session's camera is {expected[0]}×{expected[1]}: "
                                    "mismatched resolution")
-    captures, used, bit_depth = group_captures(records, reader.read_frame, str(reader.path))
+    try:
+        captures, used, bit_depth = group_captures(records, reader.read_frame, str(reader.path))
+    except FrameError as exc:
+        raise CalibrationError(f"{exc} — fit without it with --skip-damaged") from None
     full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
     target = session_target(reader.attributes)
     params = (reader.attributes.get("plan") or {}).get("params") or {}
@@ -100,10 +110,11 @@ def read_session_captures(reader) -> SessionCaptures:
     return SessionCaptures(captures, target, full_scale, (width, height),
                            reader.attributes.get("ground_truth"), used,
                            int(sheet_count) if isinstance(sheet_count, int) else None,
-                           rig_from_profile(reader.attributes.get("profile")))
+                           rig_from_profile(reader.attributes.get("profile")), skipped)
 
 
-def load_session_captures(session: str | Path) -> SessionCaptures:
+def load_session_captures(session: str | Path, *, skip_damaged: bool = False
+                          ) -> SessionCaptures:
     """`SessionCaptures` of a session folder; one-line `CalibrationError` when unreadable."""
     from processing.io.session import SessionError, open_session  # Zarr only when needed
 
@@ -111,7 +122,7 @@ def load_session_captures(session: str | Path) -> SessionCaptures:
         reader = open_session(session)
     except (SessionError, OSError, ValueError) as exc:
         raise CalibrationError(f"{session}: not a readable session: {exc}") from None
-    return read_session_captures(reader)
+    return read_session_captures(reader, skip_damaged=skip_damaged)
 
 
 def group_captures(records: list[dict[str, Any]], read_frame, source: str = "captures"

@@ -103,6 +103,8 @@ def report_lines(report: Mapping[str, Any], *, emphasis: Callable[[str], str] | 
               line(f"             {report['model_reason']}"),
               line(f"fit          {report['fit_s']:.2f} s")]
     lines += [line(f"warning      {warning}") for warning in report["warnings"]]
+    if report.get("skipped_frames"):
+        lines.append(line(f"left out     missing or damaged frame(s) {report['skipped_frames']}"))
     truth = report.get("ground_truth")
     if truth:
         lines.append(line("ground truth ray error ", f"{truth['ray_error_mm']:.4f} mm",
@@ -118,7 +120,7 @@ def report_lines(report: Mapping[str, Any], *, emphasis: Callable[[str], str] | 
 
 def fit_session(session: str | Path, out: str | Path, *,
                 target: str | Path | TargetDefinition | None = None, sheet_edge: str = "falling",
-                baseline: bool = True) -> dict[str, Any]:
+                baseline: bool = True, skip_damaged: bool = False) -> dict[str, Any]:
     """Calibrate from ``session``, write ``out`` (``.npz``), return the report.
 
     Report keys: ``ray_rms_mm``, ``sheet_rms_mm``, ``pixels_calibrated``, ``sheets``,
@@ -132,11 +134,12 @@ def fit_session(session: str | Path, out: str | Path, *,
     if out.is_dir():
         raise CalibrationError(f"--out {out}: is a folder")
     start = time.perf_counter()
-    captures = load_session_captures(session)
+    captures = load_session_captures(session, skip_damaged=skip_damaged)
     read_s = time.perf_counter() - start
     fit = fit_captures(captures, target=target, sheet_edge=sheet_edge, baseline=baseline,
                        source=str(session))
     data = fit_report(fit, captures)
+    data["skipped_frames"] = list(captures.skipped)
     data["read_s"] = round(read_s, 3)
     save_calibration(out, fit.calibration)
     data["calibration"] = str(out)

@@ -174,9 +174,8 @@ def validate_scan_session(session, calibration, *, true_radius_mm: float | None 
     CalibrationError
         Unreadable session, resolution mismatch, no surface found, no true radius.
     """
-    import zarr
-
-    from processing.io.session import FRAMES_NAME, SessionError, open_session
+    from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
+    from processing.io.session import FrameError, SessionError, open_session
 
     try:
         reader = open_session(session)
@@ -185,18 +184,22 @@ def validate_scan_session(session, calibration, *, true_radius_mm: float | None 
     if reader.frames_written == 0 or reader.frame_shape is None:
         raise CalibrationError(f"{session}: the session has no frames")
     height, width = reader.frame_shape[:2]
-    if tuple(calibration.resolution) != (width, height):
-        cw, ch = calibration.resolution
-        raise CalibrationError(f"the calibration is for a {cw}×{ch} camera but {session} has "
-                               f"{width}×{height} frames: mismatched resolution")
+    problem = calibration_mismatch(calibration, resolution=(width, height),
+                                   sheet_count=session_sheet_count(reader.attributes),
+                                   data_name=f"the frames of {session}")
+    if problem:
+        raise CalibrationError(problem)
     if true_radius_mm is None:
         setup = (reader.attributes.get("ground_truth") or {}).get("setup") or {}
         if setup.get("object") != "sphere" or not setup.get("size_mm"):
             raise CalibrationError(f"{session}: give the sphere's true size (--size-mm): the "
                                    "session does not record a simulated sphere")
         true_radius_mm = 0.5 * float(setup["size_mm"])
-    frames = zarr.open_array(reader.path / FRAMES_NAME, mode="r")
-    points, scan = scan_points(frames, reader.frame_records, calibration, params)
+    try:
+        points, scan = scan_points(reader.frame_source(), reader.frame_records, calibration,
+                                   params)
+    except FrameError as exc:
+        raise CalibrationError(str(exc)) from None
     report = validation_report(points, true_radius_mm)
     report.update(scan=scan, session=str(session))
     if with_residuals:

@@ -34,12 +34,13 @@ import threading
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
+
+from processing.version import SOFTWARE, software_version
 
 try:  # advisory lock so two processes never write one session; released when a process dies
     import fcntl
@@ -49,7 +50,6 @@ except ImportError:  # pragma: no cover - Windows
 log = logging.getLogger(__name__)
 
 SESSION_FORMAT = 1
-SOFTWARE = "light-transport-studio"
 LOG_NAME = "steps.jsonl"
 LOCK_NAME = ".lock"
 FRAMES_NAME = "frames"
@@ -74,6 +74,9 @@ class FrameError(SessionError):
         super().__init__(message)
         self.frame = frame
 
+    def __reduce__(self):            # crosses process boundaries (dask workers) intact
+        return (type(self), (str(self), self.frame))
+
 
 class FrameMissing(FrameError):
     """The log records the frame but the store has no chunk for it (deleted, lost block)."""
@@ -81,14 +84,6 @@ class FrameMissing(FrameError):
 
 class FrameDamaged(FrameError):
     """The frame's chunk does not decode, or decodes to other pixels than the log's CRC-32."""
-
-
-def software_version() -> str:
-    """Installed version of the studio (``0+unknown`` in a source tree never installed)."""
-    try:
-        return version(SOFTWARE)
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def frame_crc32(image: np.ndarray) -> int:
@@ -430,6 +425,25 @@ class SessionReader:
             self._checked(start + offset, block[offset])
         return block
 
+    def bad_frames(self) -> list[int]:
+        """Missing and damaged frames: by their chunk files (cheap) where the log recorded
+        them, by reading the frame back for older sessions whose log did not."""
+        check = self.check_chunks()
+        bad = set(check.bad)
+        for index, record in enumerate(self._frame_records):
+            if "chunk" in record or index in bad:
+                continue
+            try:
+                self.read_frame(index)
+            except FrameError:
+                bad.add(index)
+        return sorted(bad)
+
+    def frame_source(self) -> SessionFrames:
+        """The logged frames as a frame source for out-of-core work (checked reads, picklable:
+        dask workers reopen the session)."""
+        return SessionFrames(self)
+
     def stack(self) -> np.ndarray:
         """All logged frames as one (t, v, u) array (each checked)."""
         return self.read_frames(0, self.frames_written)
@@ -448,6 +462,45 @@ class SessionReader:
                 log.warning("%s", exc)
                 corrupt.append(index)
         return FrameCheck(self.frames_written, corrupt, sorted(self.missing_frames))
+
+
+class SessionFrames:
+    """A session's logged frames as an array-like: ``shape``, ``dtype``, ``[i]`` and ``[a:b]``
+    read through `SessionReader.read_frame` / `read_frames`, so every frame is checked."""
+
+    def __init__(self, reader: SessionReader):
+        if reader.frame_shape is None:
+            raise SessionError(f"{reader.path}: no frames recorded yet")
+        self._reader: SessionReader | None = reader
+        self.path = reader.path
+        self.shape = (reader.frames_written, *reader.frame_shape)
+        self.dtype = reader.dtype
+        self.ndim = len(self.shape)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    @property
+    def reader(self) -> SessionReader:
+        if self._reader is None:
+            self._reader = open_session(self.path)
+        return self._reader
+
+    def __getitem__(self, item):
+        if isinstance(item, slice):
+            start, stop, step = item.indices(self.shape[0])
+            if step != 1:
+                return np.stack([self.reader.read_frame(i) for i in range(start, stop, step)])
+            return self.reader.read_frames(start, stop)
+        if isinstance(item, (int, np.integer)):
+            return self.reader.read_frame(int(item))
+        raise TypeError("session frames support an index or a slice")
+
+    def __getstate__(self):
+        return {"path": self.path, "shape": self.shape, "dtype": self.dtype}
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state, _reader=None, ndim=len(state["shape"]))
 
 
 def open_session(path: str | Path) -> SessionReader:

@@ -211,7 +211,7 @@ def test_calibration_plan_killed_in_the_probe_and_in_the_captures_resumes_identi
 
     final = open_session(session)
     assert final.verify().ok and final.plan["sheet_probe"] == expected.plan["sheet_probe"]
-    assert ([r["metadata"]["sheet"] for r in final.frame_records]
-            == [r["metadata"]["sheet"] for r in expected.frame_records])
+    assert ([r["metadata"].get("sheet") for r in final.frame_records]
+            == [r["metadata"].get("sheet") for r in expected.frame_records])
     assert [r["crc32"] for r in final.frame_records] == [r["crc32"] for r in expected.frame_records]
     np.testing.assert_array_equal(final.stack(), expected.stack())

@@ -99,11 +99,11 @@ def test_warning_logged_from_a_device_thread_reaches_the_panel(qtbot, studio):
 def test_settings_restore_tab_and_geometry(qtbot, make_studio):
     first = make_studio(connect=False)
     first.tab_widget.setCurrentIndex(2)
-    first.resize(1000, 580)
+    first.resize(1280, 800)            # the smallest size the studio supports
     first.close()
     second = make_studio(connect=False)
     assert second.tab_widget.currentIndex() == 2
-    assert (second.width(), second.height()) == (first.width(), first.height()) == (1000, 580)
+    assert (second.width(), second.height()) == (first.width(), first.height()) == (1280, 800)
 
 
 def test_reconnect_after_device_failure(qtbot, studio):

@@ -269,30 +269,33 @@ def test_during_a_sweep_the_display_slows_to_its_budget_of_the_gui_thread():
 
 
 def test_live_view_takes_the_camera_from_the_calibration_tab_cleanly(qtbot, sweep_studio):
-    """*Live view* while another tab's live grid streams: the camera changes hands (no
-    "already streaming"), the other view stops; when that tab takes it back, the button pops
+    """*Live view* while the calibration tab's live grid streams: the camera changes hands (no
+    "already streaming"), the grid's view stops; when that tab takes it back, the button pops
     up and the status says who took the camera."""
+    from widgets.calibration.tab import CalibrationTab
     from widgets.spacetime.tab import SpaceTimeTab
     tab = sweep_studio.findChild(SpaceTimeTab)
+    calibration = sweep_studio.findChild(CalibrationTab).model
     context = tab.context
     streams = context.studio.streams
-    other = []
-    context.tasks.submit(streams.start_live, args=("Scanner calibration", other.append),
-                         name="calibration live grid")
-    qtbot.waitUntil(lambda: len(other) >= 2, timeout=20000)
+    assert calibration.start_live_grid()
+    qtbot.waitUntil(lambda: calibration.live.get()[0] >= 2, timeout=20000)
+    assert streams.live_owner() == "Scanner calibration"
     tab.sweep_box.live_button.setChecked(True)
     qtbot.waitUntil(lambda: tab.view.shown_index >= 3, timeout=20000)
     assert streams.live_owner() == tab.title and tab.model.live is LiveView.ON
-    stopped_at = len(other)
+    assert not calibration.live_running
+    stopped_at = calibration.live.get()[0]
     qtbot.wait(200)
-    assert len(other) == stopped_at and errors(tab) == []         # the other view stopped
+    assert calibration.live.get()[0] == stopped_at                # the grid's view stopped
+    assert errors(tab) == []
     assert not any("already streaming" in n.message for n in context.notifier.history)
-    context.tasks.submit(streams.start_live, args=("Scanner calibration", other.append),
-                         name="calibration live grid again")
+    assert calibration.start_live_grid()                          # the calibration tab again
     qtbot.waitUntil(lambda: not tab.sweep_box.live_button.isChecked(), timeout=20000)
     assert tab.model.live is LiveView.OFF
     assert "Scanner calibration took the camera" in tab.status_label.text()
-    qtbot.waitUntil(lambda: len(other) > stopped_at, timeout=20000)
-    context.tasks.submit(streams.stop_live, args=("Scanner calibration",), name="stop grid")
+    qtbot.waitUntil(lambda: calibration.live.get()[0] > stopped_at, timeout=20000)
+    calibration.stop_live_grid()
     camera = context.devices.manager.device("camera")
     qtbot.waitUntil(lambda: not camera.streaming, timeout=5000)
+    assert errors(tab) == []

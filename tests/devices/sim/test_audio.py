@@ -88,13 +88,66 @@ def test_recent_samples_returns_fewer_right_after_start(audio):
 
 
 def test_a_render_slower_than_real_time_counts_underflows(audio):
+    calls = []
+
     def slow_render(out):
+        calls.append(time.monotonic())
         time.sleep(0.03)                    # a 64-frame block lasts 8 ms
 
     audio.start(slow_render, blocksize=64)
-    time.sleep(0.25)
+    time.sleep(0.5)
     audio.stop()
-    assert audio.underflows >= 4
+    # the 50 ms buffer is empty after the third block; from then on every block is late
+    assert len(calls) - 3 <= audio.underflows <= len(calls)
+    assert audio.underflows >= 10
+
+
+def test_the_real_callback_on_a_studio_stream_has_no_underflows():
+    """The engine at 48 kHz in 256-frame blocks (what the Wave-synthesis tab plays) keeps up
+    easily (~0.3 ms per 5.3 ms block): the sink, like a card with its output buffer, counts no
+    underflow although its own thread wakes late now and then."""
+    from devices.audio.engine import MultisineEngine
+    from processing.waves.actuators import load_actuator
+    from processing.waves.synthesis import plan_synthesis
+
+    plan = plan_synthesis(0.10, 0.05, actuator=load_actuator("small"))
+    engine = MultisineEngine(48000, max_terms=16)
+    engine.reset(*plan.channel_arrays())
+    engine.fade_in()
+    with SimAudioOut("sim://studio-stream", samplerate=48000) as device:
+        device.start(engine, blocksize=256)
+        time.sleep(3.0)
+        device.stop()
+        assert device.frames_rendered >= 0.9 * 3.0 * 48000          # at real-time pace
+        assert device.underflows == 0
+
+
+def test_the_output_buffer_absorbs_a_short_stall_but_not_a_long_one(audio):
+    def stalling(stall_s):
+        blocks = []
+
+        def render(out):
+            blocks.append(len(out))
+            if len(blocks) == 10:
+                time.sleep(stall_s)         # once, in the middle of the stream
+
+        return render
+
+    for stall_s, expected in ((0.02, 0), (0.12, 1)):     # the buffer holds 50 ms
+        audio.start(stalling(stall_s), blocksize=64)
+        time.sleep(0.5)
+        audio.stop()
+        if expected:
+            assert audio.underflows >= expected, f"a {stall_s} s stall"
+        else:
+            assert audio.underflows == 0, f"a {stall_s} s stall"
+
+
+def test_latency_is_a_setting():
+    with pytest.raises(ValueError, match="latency_s"):
+        SimAudioOut(latency_s=-1.0)
+    with pytest.raises(ValueError, match="latency_s"):
+        SimAudioOut(latency_s="soon")
 
 
 def test_a_failing_render_stops_the_stream_and_keeps_the_error(audio):
