@@ -103,8 +103,9 @@ class MainWindow(QMainWindow):
         if isinstance(state, QByteArray) and not state.isEmpty():
             self.restoreState(state)
         else:  # first start: give the docks room for their columns
-            self.resizeDocks([self.docks["devices"], self.docks["tasks"]], [340, 330],
-                             Qt.Horizontal)
+            devices_width = max(340, self.device_panel.sizeHint().width())
+            self.resizeDocks([self.docks["devices"], self.docks["tasks"]],
+                             [devices_width, 330], Qt.Horizontal)
             self.resizeDocks([self.docks["notifications"]], [190], Qt.Vertical)
         index = int(settings.value("window/tab", 0)) if self.remember_layout else 0
         if 0 <= index < self.tab_widget.count():

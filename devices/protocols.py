@@ -14,6 +14,10 @@ import numpy as np
 
 from devices.status import Status
 
+#: Capability of a device that can say what it is busy with: it implements
+#: ``activity() -> tuple[str, float | None] | None`` (see `Camera`).
+REPORTS_ACTIVITY = "reports-activity"
+
 #: Profile role name → device kind (the protocol a plugin for that role implements).
 ROLE_KINDS: dict[str, str] = {
     "camera": "camera",
@@ -90,6 +94,18 @@ class Device(Protocol):
 
 @runtime_checkable
 class Camera(Device, Protocol):
+    """A camera.
+
+    Optional part of the role: a camera whose next frame may wait for long (the virtual rig
+    preparing a new turntable angle) declares `REPORTS_ACTIVITY` in its ``capabilities`` class
+    attribute and implements ``activity() -> tuple[str, float | None] | None``: what a frame
+    waits for now, as (a clause a user can read, e.g. "the virtual rig is preparing the 180°
+    view"; the fraction done 0…1, or None when unknown), or ``None`` when nothing holds a frame
+    up. It is called from any thread, also a GUI thread, so it answers at once and never
+    raises (a closed camera answers ``None``). Plan runs and live views poll it to say what
+    the studio waits for (`devices.workflows.plan_run.device_activity`).
+    """
+
     @property
     def sensor_shape(self) -> tuple[int, int]:
         """(rows, columns) of the full sensor."""

@@ -84,3 +84,10 @@ def real_x_server_for_xvfb_tests(request):
     if not os.environ.get("DISPLAY") or not platform.startswith("xcb"):
         pytest.fail("this test needs Qt on a real X server (QT_QPA_PLATFORM=xcb and DISPLAY); "
                     "run it through scripts/test, which starts Xvfb")
+
+
+@pytest.fixture(scope="module")
+def module_tmp_path(tmp_path_factory, request) -> Path:
+    """A temporary folder shared by one module's tests (hypothesis tests write their examples
+    there: a function-scoped ``tmp_path`` would be shared by all examples of a test anyway)."""
+    return tmp_path_factory.mktemp(request.module.__name__.rpartition(".")[2])

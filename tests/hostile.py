@@ -2,11 +2,18 @@
 
 Shared by the property tests of the file readers (calibration, meshes, presets, profiles,
 actuator profiles, detection parameters, rigs, targets): whatever these produce, a reader
-either returns a valid object or raises its one typed error — never another exception.
+either returns a valid object or raises its one typed error — never another exception
+(`read_or_refused`, `read_damaged`).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
 from hypothesis import strategies as st
+
+T = TypeVar("T")
 
 _OPERATIONS = ("flip", "truncate", "insert", "delete", "overwrite")
 
@@ -51,3 +58,25 @@ def tables(keys: tuple[str, ...], extra: st.SearchStrategy | None = None) -> st.
     with arbitrary values."""
     return st.dictionaries(st.sampled_from(keys) | st.text(min_size=1, max_size=8),
                            extra if extra is not None else values(keys), max_size=len(keys) + 2)
+
+
+def read_or_refused(read: Callable[[], T], error: type[Exception], prefix: str) -> T | None:
+    """``read()``'s value, or ``None`` if it refuses with ``error``.
+
+    A refusal must be one line that starts with ``prefix`` (the file or document it names);
+    any other exception propagates and fails the test.
+    """
+    try:
+        return read()
+    except error as exc:
+        message = str(exc)
+        assert message.startswith(prefix) and "\n" not in message, message
+        return None
+
+
+def read_damaged(load: Callable[[Path], T], path: Path, data: bytes, error: type[Exception], *,
+                 prefix: str | None = None) -> T | None:
+    """Write ``data`` to ``path`` and `read_or_refused` it with ``load`` (a refusal names the
+    file: it starts with ``"{path}: "`` unless ``prefix`` says otherwise)."""
+    path.write_bytes(data)
+    return read_or_refused(lambda: load(path), error, f"{path}: " if prefix is None else prefix)

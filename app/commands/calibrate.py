@@ -3,6 +3,7 @@ and ``calibrate bench``."""
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 import statistics
 import time
@@ -17,6 +18,8 @@ from processing.calibration.errors import CalibrationError
 BOARDS = ("chessboard", "charuco", "circles", "acircles")
 DEFAULT_SPHERE_MM = 40.0          # the virtual rig's built-in sphere (diameter)
 DEFAULT_SHEET_COUNT = 256         # sheets of a sweep when the calibration does not say
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -134,6 +137,8 @@ def calibrate_scanner_command(args: argparse.Namespace) -> int:
                              skip_damaged=args.skip_damaged)
     except (CalibrationError, WriteError) as exc:
         raise CommandError(str(exc)) from None
+    for index in result["skipped_frames"]:
+        log.warning("%s: frame %d is missing or damaged: left out", args.session, index)
     emit(result, args.json, lambda data: "\n".join(report_lines(data)))
     return 0
 

@@ -87,7 +87,17 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
         raise CommandError(f"{args.session}: frames of shape {reader.frame_shape} are not "
                            "monochrome (V, U) images")
     frames = reader.frame_source()             # read range by range, every frame checked
-    skipped = reader.bad_frames() if args.skip_damaged else []
+    if args.skip_damaged:
+        skipped = reader.bad_frames()
+    else:
+        # The stored chunks' sizes and CRC-32s (no decompression) name every bad frame at
+        # once, before the long work; and dask's workers never start on a session they
+        # would fail on (each would log its own failed task).
+        check = reader.check_chunks()
+        if not check.ok:
+            raise CommandError(f"{args.session}: {check.describe()} — reconstruct without "
+                               "them with --skip-damaged")
+        skipped = []
     for index in skipped:
         log.warning("%s: frame %d is missing or damaged: left out", args.session, index)
     try:

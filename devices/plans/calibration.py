@@ -4,8 +4,9 @@ the wizard and ``ltstudio simulate calibration`` both run.
 
 With ``probe_sheets`` > 0 the plan first captures, per orientation, the target and a few sheets
 spread over the whole sweep; from those images alone (`processing.calibration.sheet_range`) it
-decides which sheets cross the target, records the decision (``sheet_probe`` in the session's
-plan record) and spreads the calibration sheets over that range. The probe's frames stay in
+decides which sheets cross the target at each orientation, records the decision
+(``sheet_probe`` in the session's plan record) and spreads each orientation's calibration sheets
+over the range that crosses the target there, so none is wasted. The probe's frames stay in
 the session (roles ``probe-target`` / ``probe-sheet``), so a resumed run decides the same.
 """
 from __future__ import annotations
@@ -150,9 +151,14 @@ def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[floa
                                    sheets_needed=sheets, sheet_edge=sheet_edge)
             yield Decision("sheet_probe", found)
         first, last = int(found["first_sheet"]), int(found["last_sheet"])
-    indices = spread_sheets(first, last, sheets)
+        ranges = found.get("ranges") or [(first, last)] * len(angles)
+    else:
+        ranges = [(first, last)] * len(angles)
+    # each orientation's sheets spread over the range that crosses the target there
     for angle_index, angle in enumerate(angles):
-        yield from orientation_captures(angle_index, angle, indices, target_light)
+        low, high = (int(v) for v in ranges[angle_index])
+        yield from orientation_captures(angle_index, angle, spread_sheets(low, high, sheets),
+                                        target_light)
 
 
 @register_plan("calibration_sheet_probe")

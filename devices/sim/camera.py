@@ -19,6 +19,10 @@ where ``seed`` is the camera setting and ``frame_seed`` is, by default, the fram
 the first frame after `SimCamera.connect`). ``set_frame_seed(n)`` makes the next frame use
 ``n`` (and the following ones n + 1, …). The same scene state, settings and frame seed give a
 bit-identical image, so an acquisition resumed after a crash can reproduce its frames.
+
+The first frame at a new turntable angle waits while the renderer precomputes that angle
+(seconds, minutes on a loaded machine); `SimCamera.activity` says so, with progress
+(the camera declares ``"reports-activity"``, see `devices.protocols.REPORTS_ACTIVITY`).
 """
 from __future__ import annotations
 
@@ -30,12 +34,12 @@ from typing import Any
 import numpy as np
 
 from devices.cameras.base import CameraSettings, crop_to_roi
-from devices.protocols import Frame, FrameMetadata
+from devices.protocols import REPORTS_ACTIVITY, Frame, FrameMetadata
 from devices.sim.scene import SceneDevice, SceneSnapshot, setup_from_settings
 from devices.validation import require_finite
 from devices.worker import PacedSnapStream, WorkerThread
 from processing.optics.sensor import SUPPORTED_BIT_DEPTHS, SensorModel
-from processing.rig.render import shared_renderer
+from processing.rig.render import existing_shared_renderer, shared_renderer
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +91,9 @@ class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
 
     plugin_name = "sim-camera"
     kind = "camera"
-    #: the virtual rig's camera: its scene can be configured, its noise seeded per frame
-    capabilities = frozenset({"virtual-rig", "seeded-frames"})
+    #: the virtual rig's camera: its scene can be configured, its noise seeded per frame, and
+    #: it says what a frame waits for (the renderer preparing an angle)
+    capabilities = frozenset({"virtual-rig", "seeded-frames", REPORTS_ACTIVITY})
     known_settings = frozenset({"width", "height", "bit_depth", "exposure_s", "roi", "seed",
                                 "fps"}) | SCENE_SETTINGS
 
@@ -116,6 +121,7 @@ class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
         self.set_roi(settings.get("roi"))
         self._frame_index = 0
         self._next_frame_seed = 0
+        self._rendering = 0                   # snaps rendering now (stream and plan threads)
         self._stream = WorkerThread("sim-camera-stream")
 
     # -- settings ----------------------------------------------------------------------------
@@ -166,8 +172,14 @@ class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
             self._next_frame_seed += 1
             exposure_s, roi = self._exposure_s, self._roi
         snapshot = self.scene.snapshot()
-        image = render_frame(snapshot, self._shape, exposure_s, frame_seed,
-                             bit_depth=self.bit_depth, seed=self.seed)
+        with self._lock:
+            self._rendering += 1
+        try:
+            image = render_frame(snapshot, self._shape, exposure_s, frame_seed,
+                                 bit_depth=self.bit_depth, seed=self.seed)
+        finally:
+            with self._lock:
+                self._rendering -= 1
         image = crop_to_roi(image, roi)
         meta = FrameMetadata(
             frame_index=index, timestamp_s=time.time(), exposure_s=exposure_s, roi=roi,
@@ -176,3 +188,22 @@ class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
                    "laser_on": snapshot.laser_on, "frame_seed": frame_seed,
                    "bit_depth": self.bit_depth, "object": snapshot.object_name})
         return Frame(image, meta)
+
+    def activity(self) -> tuple[str, float | None] | None:
+        """What the next frame waits for, e.g. ("the virtual rig is preparing the 180° view",
+        0.45) — the renderer of the scene's current setup precomputing a turntable angle — or
+        ``None``. Never waits (a display may ask on its GUI thread)."""
+        scene = self._scene                     # None once closed (by any thread)
+        if scene is None:
+            return None
+        rows, cols = self._shape
+        renderer = existing_shared_renderer(scene.snapshot().setup, cols, rows)
+        busy = renderer.activity() if renderer is not None else None
+        if busy is not None:
+            what, fraction = busy
+            return f"the virtual rig is {what}", fraction
+        with self._lock:
+            rendering = self._rendering > 0
+        if rendering and renderer is None:      # the renderer of a new scene is being built
+            return "the virtual rig is setting up the camera's viewing rays", None
+        return None

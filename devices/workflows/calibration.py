@@ -27,7 +27,8 @@ import numpy as np
 from devices.acquisition import Acquisition, AcquisitionError, resume_session, start_session
 from devices.workflows.events import Signal
 from devices.workflows.jobs import Jobs
-from devices.workflows.plan_run import LatestFrame, PlanRun, submit_plan_run
+from devices.workflows.plan_run import (LatestFrame, PlanRun, activity_text, device_activity,
+                                        submit_plan_run)
 from devices.workflows.studio import StudioState, StreamBusy
 
 TARGET_KINDS = ("dots", "chessboard")
@@ -195,6 +196,18 @@ class CalibrationWorkflow:
     @property
     def run(self) -> PlanRun | None:
         return self._run
+
+    def waiting_text(self) -> str | None:
+        """What the capture page's image waits for, or ``None`` (its timer asks; any thread):
+        the running plan's activity, or, in the live view, what the camera says it is busy
+        with ("waiting for the camera: the virtual rig is preparing the 0° view (45 %)")."""
+        run = self._run
+        if run is not None:
+            return run.activity
+        if self.frame_source is not self.live:
+            return None
+        busy = device_activity(self._device("camera"))
+        return None if busy is None else f"waiting for the camera: {activity_text(busy)}"
 
     # devices -------------------------------------------------------------------------------------
     def _device(self, role: str):

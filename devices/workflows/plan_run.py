@@ -5,10 +5,14 @@ connected one is made safe at the end, not only those the plan uses), the `PlanR
 resume, cancel from any thread), the acquisition it records into (or an in-memory sink), a
 one-slot `LatestFrame` the display pulls at its own rate, and an ``on_frame`` hook that sees
 every frame on the run's thread. Calling it (on a worker) runs the plan and reports progress
-as "step k of n: what".
+as "step k of n: what"; while a step runs, a watcher asks the devices that report what they
+are busy with (`devices.protocols.REPORTS_ACTIVITY`) every `ACTIVITY_POLL_S` and adds it —
+"step 44 of 145: capture probe target — the virtual rig is preparing the 180° view (45 %)" —
+to the progress and to `PlanRun.activity`, which views show over a frame that does not come.
 """
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections.abc import Callable, Iterable
@@ -18,10 +22,16 @@ from devices.acquisition import Acquisition
 from devices.errors import DeviceError
 from devices.manager import DeviceManager
 from devices.plans.runner import (FrameCaptured, PlanProgress, PlanRunner, RunOutcome,
-                                  StepStarted)
+                                  StepFinished, StepStarted)
 from devices.plans.steps import (Capture, Decision, MoveTurntable, SetFilter, SetLaser, SetLight,
                                  SetSheet, Step, Wait)
-from devices.protocols import Frame
+from devices.protocols import REPORTS_ACTIVITY, Frame
+from devices.workflows.studio import capabilities
+
+log = logging.getLogger(__name__)
+
+#: How often a running step's devices are asked what they are busy with (seconds).
+ACTIVITY_POLL_S = 0.3
 
 
 class LatestFrame:
@@ -62,6 +72,25 @@ def describe_step(step: Step) -> str:
     return step.kind.replace("_", " ")
 
 
+def device_activity(device: Any) -> tuple[str, float | None] | None:
+    """What ``device`` says it is busy with — (description, fraction done or None) — when it
+    declares `REPORTS_ACTIVITY`; ``None`` otherwise, or when asking fails (logged)."""
+    if device is None or REPORTS_ACTIVITY not in capabilities(device):
+        return None
+    try:
+        return device.activity()
+    except Exception:  # noqa: BLE001 - a status line must never fail the caller
+        log.debug("%s: activity() failed", getattr(device, "plugin_name", device),
+                  exc_info=True)
+        return None
+
+
+def activity_text(activity: tuple[str, float | None]) -> str:
+    """``("the virtual rig is preparing the 0° view", 0.45)`` → "… the 0° view (45 %)"."""
+    description, fraction = activity
+    return description if fraction is None else f"{description} ({100 * fraction:.0f} %)"
+
+
 class PlanRun:
     """One run of a plan on the devices of ``manager``.
 
@@ -80,6 +109,9 @@ class PlanRun:
         Called as ``on_frame(index, frame)`` on the run's thread for every frame, after the
         writer stored it (a hook that must see every frame, unlike `latest_frame`); an
         exception in it fails the run.
+
+    While a step runs, the devices that report activity are polled on a watcher thread (it
+    lives as long as the call); `activity` is then the progress text with what they said.
     """
 
     def __init__(self, manager: DeviceManager, acquisition: Acquisition | None = None, *,
@@ -105,6 +137,18 @@ class PlanRun:
         self.current_role: str | None = None
         self.current_step: str = ""
         self.outcome: RunOutcome | None = None
+        self._reporters = [d for d in devices.values() if REPORTS_ACTIVITY in capabilities(d)]
+        self._report_lock = threading.Lock()     # orders the run's and the watcher's reports
+        self._step_serial = 0                    # changes at every step's start and end
+        self._step_report: tuple[float | None, str] | None = None   # while a step runs
+        self._activity: str | None = None
+
+    @property
+    def activity(self) -> str | None:
+        """While a step waits on a device that says why: the progress text with it ("step 44
+        of 145: capture probe target — the virtual rig is preparing the 180° view (45 %)");
+        otherwise ``None``. Any thread."""
+        return self._activity
 
     # control from any thread
     def pause(self) -> None:
@@ -128,18 +172,27 @@ class PlanRun:
         done = [0, self.total_steps or 0]
 
         def report() -> None:
-            if control is not None:
-                done_, total = done
-                fraction = min(done_ / total, 1.0) if total else None
-                control.progress(fraction, f"step {done_ + 1} of {max(total, done_ + 1)}: "
-                                           f"{self.current_step}" if done_ < total
-                                 else f"step {done_} of {total}")
+            done_, total = done
+            fraction = min(done_ / total, 1.0) if total else None
+            text = (f"step {done_ + 1} of {max(total, done_ + 1)}: {self.current_step}"
+                    if done_ < total else f"step {done_} of {total}")
+            with self._report_lock:
+                self._step_serial += 1
+                self._step_report, self._activity = (fraction, text), None
+                if control is not None:
+                    control.progress(fraction, text)
 
         def on_event(event) -> None:
             if isinstance(event, StepStarted):
                 self.current_role = event.step.role
                 self.current_step = describe_step(event.step)
                 report()
+            elif isinstance(event, StepFinished):
+                with self._report_lock:
+                    self._step_serial += 1
+                    if self._activity is not None and control is not None:
+                        control.progress(*self._step_report)     # the wait is over
+                    self._step_report, self._activity = None, None
             elif isinstance(event, PlanProgress):
                 done[:] = [event.done, max(event.total, done[1])]
             elif isinstance(event, FrameCaptured):
@@ -147,6 +200,12 @@ class PlanRun:
                     self.on_frame(event.index, event.frame)
                 self.latest_frame.put(event.index, event.frame)
 
+        stop = threading.Event()
+        watcher = None
+        if self._reporters:
+            watcher = threading.Thread(target=self._watch_activity, args=(stop, control),
+                                       name="plan-activity-watcher", daemon=True)
+            watcher.start()
         try:
             if self.acquisition is not None:
                 self.outcome = self.acquisition.run(self.devices, runner=self.runner,
@@ -157,7 +216,34 @@ class PlanRun:
         except DeviceError as exc:
             exc.role = self.current_role
             raise
+        finally:
+            stop.set()
+            if watcher is not None:
+                watcher.join()
+            with self._report_lock:
+                self._step_report, self._activity = None, None
         return self.outcome
+
+    def _watch_activity(self, stop: threading.Event, control) -> None:
+        """The watcher thread: while a step runs, add what the devices are busy with to its
+        progress (a report only when the text changes; never after the step ended)."""
+        while not stop.wait(ACTIVITY_POLL_S):
+            with self._report_lock:
+                serial, step = self._step_serial, self._step_report
+            if step is None:
+                continue
+            busy = next((a for a in map(device_activity, self._reporters) if a is not None),
+                        None)
+            fraction, text = step
+            with self._report_lock:
+                if serial != self._step_serial:        # the step ended meanwhile
+                    continue
+                activity = None if busy is None else f"{text} — {activity_text(busy)}"
+                if activity == self._activity:
+                    continue
+                self._activity = activity
+                if control is not None:
+                    control.progress(fraction, activity or text)
 
 
 def plan_job(studio, run: PlanRun, name: str) -> Callable[..., RunOutcome]:

@@ -40,7 +40,8 @@ from devices.acquisition import AcquisitionError, start_session
 from devices.plans.library import PlanError, dry_run, make_plan
 from devices.workflows.events import Signal
 from devices.workflows.jobs import Jobs
-from devices.workflows.plan_run import LatestFrame, PlanRun, submit_plan_run
+from devices.workflows.plan_run import (LatestFrame, PlanRun, activity_text, device_activity,
+                                        submit_plan_run)
 from devices.workflows.studio import CurrentCalibration, StudioState
 from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
 from processing.io.session import FrameError, SessionError
@@ -155,6 +156,20 @@ class SpaceTimeWorkflow:
         if self.state is SpaceTimeState.SWEEPING and self.run is not None:
             return self.run.latest_frame
         return None
+
+    def waiting_text(self) -> str | None:
+        """What the camera page waits for, or ``None`` (the views' timers ask; any thread): the
+        sweep's activity while it records, or, in the live view, what the camera says it is
+        busy with ("waiting for the camera: the virtual rig is preparing the 0° view (45 %)")."""
+        run = self.run
+        if self.state is SpaceTimeState.SWEEPING and run is not None:
+            return run.activity
+        if self.live is not LiveView.ON:
+            return None
+        manager = self.studio.manager
+        camera = manager.device("camera") if manager.available("camera") else None
+        busy = device_activity(camera)
+        return None if busy is None else f"waiting for the camera: {activity_text(busy)}"
 
     # state ------------------------------------------------------------------------------------
     def _set_state(self, state: SpaceTimeState) -> None:

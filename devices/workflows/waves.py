@@ -4,8 +4,8 @@
 
 - the actuator profile (by default the one the profile's ``[audio_out]`` names, e.g.
   ``actuator = "tank"``; the user may choose another) and the request — Ward α per axis (the
-  canonical form; σ = 2α and ρ = σ/√(2n) are accepted and shown too), terms per axis, level and
-  optional custom frequencies;
+  canonical form; σ = 2α and ρ = σ/√(2n) are accepted and shown too), terms per axis, level
+  and optional custom frequencies;
 - the synthesis plan (`processing.waves.synthesis.plan_synthesis`) with the checker's verdict,
   and the plan that is played: the requested one, or scaled down to full scale when it does not
   fit (`playable_plan`) — the output never clips;
@@ -28,6 +28,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from devices.acquisition import AcquisitionError, start_session
 from devices.audio.engine import MultisineEngine, render_offline
@@ -154,6 +156,17 @@ def playable_plan(plan: SynthesisPlan, actuator: ActuatorProfile) -> SynthesisPl
                           phases_x_rad=plan.x.phases_rad, phases_y_rad=plan.y.phases_rad)
 
 
+def channel_arrays(plan: SynthesisPlan, channels: int):
+    """The plan's (frequencies, amplitudes, phases) for an output of ``channels`` channels:
+    x on the left (0), y on the right (1), further channels silent; a mono output plays x."""
+    arrays = []
+    for values in plan.channel_arrays():
+        out = np.zeros((channels, values.shape[1]))
+        out[:min(channels, 2)] = values[:channels]
+        arrays.append(out)
+    return tuple(arrays)
+
+
 def profile_actuator(profile: DeviceProfile) -> str | None:
     """The actuator the profile's ``[audio_out]`` names (``actuator = "tank"``), or ``None``.
 
@@ -261,14 +274,18 @@ class WaveWorkflow:
         self._run: PlanRun | None = None
         #: errors found while the model was built, before a view could connect to ``failed``
         self.startup_problems: list[str] = []
+        self._built = False
         self.actuator = self._initial_actuator()
         self._replan()
+        self._built = True
 
     # -- signals helpers ---------------------------------------------------------------------
     def _say(self, text: str, error: bool = False) -> None:
         self.message.emit(text, error)
 
     def _fail(self, text: str) -> None:
+        if not self._built:
+            self.startup_problems.append(text)
         self.message.emit(text, True)
         self.failed.emit(text)
 
@@ -298,7 +315,7 @@ class WaveWorkflow:
             if named is not None:
                 return load_actuator(named, search_dirs=self.search_dirs)
         except ActuatorProfileError as exc:
-            self.startup_problems.append(f"{exc} — using the {DEFAULT_ACTUATOR!r} actuator")
+            self._fail(f"{exc} — using the {DEFAULT_ACTUATOR!r} actuator")
         return load_actuator(DEFAULT_ACTUATOR, search_dirs=self.search_dirs)
 
     def choose_actuator(self, name_or_path: str | Path) -> bool:
@@ -312,14 +329,16 @@ class WaveWorkflow:
         except ActuatorProfileError as exc:
             self._fail(str(exc))
             return False
-        self._use_actuator(actuator, replace(self.request, frequencies_x_hz=None,
-                                             frequencies_y_hz=None))
-        return True
+        return self._use_actuator(actuator, replace(self.request, frequencies_x_hz=None,
+                                                    frequencies_y_hz=None))
 
-    def _use_actuator(self, actuator: ActuatorProfile, request: WaveRequest) -> None:
-        self.actuator = actuator
+    def _use_actuator(self, actuator: ActuatorProfile, request: WaveRequest) -> bool:
+        previous, self.actuator = self.actuator, actuator
+        if not self._set_request(request):
+            self.actuator = previous
+            return False
         self.actuator_changed.emit(actuator)
-        self._set_request(request)
+        return True
 
     # -- the request ---------------------------------------------------------------------------
     def request_in(self, unit: RequestUnit | None = None) -> tuple[float, float]:
@@ -343,29 +362,26 @@ class WaveWorkflow:
         except ValueError as exc:
             self._fail(f"{unit.symbol}: {exc}")
             return False
-        self._set_request(replace(self.request, alpha_x=ax, alpha_y=ay))
-        return True
+        return self._set_request(replace(self.request, alpha_x=ax, alpha_y=ay))
 
     def set_alpha(self, alpha_x: float | None = None, alpha_y: float | None = None) -> bool:
         return self.set_request(alpha_x, alpha_y, unit=RequestUnit.ALPHA)
 
     def set_terms(self, terms: int) -> bool:
-        """Sines per axis (1 … `MAX_TERMS`); the default sets for that count replace custom ones."""
+        """Sines per axis (1 … `MAX_TERMS`); that count's default sets replace custom ones."""
         if isinstance(terms, bool) or not isinstance(terms, (int, float)) \
                 or int(terms) != terms or not 1 <= terms <= MAX_TERMS:
             self._fail(f"terms must be an integer 1 … {MAX_TERMS}, got {terms!r}")
             return False
-        self._set_request(replace(self.request, terms=int(terms), frequencies_x_hz=None,
-                                  frequencies_y_hz=None))
-        return True
+        return self._set_request(replace(self.request, terms=int(terms), frequencies_x_hz=None,
+                                         frequencies_y_hz=None))
 
     def set_level(self, level: float) -> bool:
         """Output level, a fraction of full scale (0 … 1)."""
         if isinstance(level, bool) or not (isinstance(level, (int, float)) and 0 <= level <= 1):
             self._fail(f"level must be within 0 … 1, got {level!r}")
             return False
-        self._set_request(replace(self.request, level=float(level)))
-        return True
+        return self._set_request(replace(self.request, level=float(level)))
 
     def set_frequencies(self, frequencies_x_hz: Sequence[float],
                         frequencies_y_hz: Sequence[float]) -> bool:
@@ -379,9 +395,8 @@ class WaveWorkflow:
                            f"got {values!r}")
                 return False
             sets.append(tuple(values))
-        self._set_request(replace(self.request, frequencies_x_hz=sets[0],
-                                  frequencies_y_hz=sets[1]))
-        return True
+        return self._set_request(replace(self.request, frequencies_x_hz=sets[0],
+                                         frequencies_y_hz=sets[1]))
 
     def use_default_frequencies(self) -> None:
         """Back to the actuator's default (or a searched) set for the term count."""
@@ -394,10 +409,23 @@ class WaveWorkflow:
         ax, ay = self.plan.achievable_alpha
         self.set_alpha(math.floor(ax * 1e4) / 1e4, math.floor(ay * 1e4) / 1e4)
 
-    def _set_request(self, request: WaveRequest) -> None:
+    def _set_request(self, request: WaveRequest) -> bool:
+        """Make ``request`` the current one if it can be planned (or once its frequency search
+        ends); a request that cannot be planned is refused and the views shown the old one."""
+        frequencies = self._frequencies(request)
+        planned = None
+        if frequencies is not None:
+            try:
+                planned = self._plan(request, frequencies)
+            except ValueError as exc:
+                self._fail(f"cannot plan the synthesis: {exc}")
+                self.request_changed.emit(self.request)
+                return False
         self.request = request
         self.request_changed.emit(request)
-        self._replan()
+        if planned is not None:
+            self._take_plan(*planned)
+        return True
 
     # -- the plan ------------------------------------------------------------------------------
     def _defaults_key(self, terms: int) -> tuple:
@@ -440,20 +468,26 @@ class WaveWorkflow:
                          name="Search a frequency set", on_done=found, on_error=failed,
                          report_errors=False)
 
+    def _plan(self, request: WaveRequest, frequencies) -> tuple[SynthesisPlan, SynthesisPlan]:
+        """(requested plan, playable plan); `ValueError` when it cannot be planned."""
+        plan = plan_synthesis(request.alpha_x, request.alpha_y, actuator=self.actuator,
+                              terms=request.terms, frequencies_x_hz=frequencies[0],
+                              frequencies_y_hz=frequencies[1], level=request.level, seed=SEED)
+        return plan, playable_plan(plan, self.actuator)
+
     def _replan(self) -> None:
-        request = self.request
-        frequencies = self._frequencies(request)
+        """Plan the current request again (its frequency search ended)."""
+        frequencies = self._frequencies(self.request)
         if frequencies is None:
             return
         try:
-            plan = plan_synthesis(request.alpha_x, request.alpha_y, actuator=self.actuator,
-                                  terms=request.terms, frequencies_x_hz=frequencies[0],
-                                  frequencies_y_hz=frequencies[1], level=request.level,
-                                  seed=SEED)
-            playable = playable_plan(plan, self.actuator)
+            planned = self._plan(self.request, frequencies)
         except ValueError as exc:
             self._fail(f"cannot plan the synthesis: {exc}")
             return
+        self._take_plan(*planned)
+
+    def _take_plan(self, plan: SynthesisPlan, playable: SynthesisPlan) -> None:
         self.plan, self.playable = plan, playable
         self.verdict = frequency_verdict(plan, self.actuator)
         self.plan_changed.emit(plan)
@@ -565,9 +599,7 @@ class WaveWorkflow:
             try:
                 engine = MultisineEngine(device.samplerate, channels=device.channels,
                                          max_terms=max(plan.x.terms, plan.y.terms, ENGINE_TERMS))
-                freqs, amps, phases = plan.channel_arrays()
-                channels = min(device.channels, 2)
-                engine.reset(freqs[:channels], amps[:channels], phases[:channels])
+                engine.reset(*channel_arrays(plan, device.channels))
                 engine.fade_in()
                 device.start(engine, BLOCKSIZE)
             except BaseException:
@@ -659,9 +691,8 @@ class WaveWorkflow:
             self._fail(f"the stream plays at most {engine.max_terms} terms per axis: stop and "
                        "start it again for more")
             return
-        freqs, amps, _ = plan.channel_arrays()
-        channels = min(engine.channels, 2)
-        engine.set_terms(freqs[:channels], amps[:channels])
+        freqs, amps, _ = channel_arrays(plan, engine.channels)
+        engine.set_terms(freqs, amps)
 
     # -- WAV export ----------------------------------------------------------------------------
     def export_wav(self, path: str | Path, seconds: float, samplerate: int = SAMPLERATE
@@ -754,10 +785,8 @@ class WaveWorkflow:
             self._fail(f"{source}: the preset does not fit actuator {actuator.key!r}: {exc}")
             return False
         if actuator is not self.actuator:
-            self._use_actuator(actuator, request)
-        else:
-            self._set_request(request)
-        return True
+            return self._use_actuator(actuator, request)
+        return self._set_request(request)
 
     # -- characterisation ----------------------------------------------------------------------
     def characterisation_target(self) -> Path | None:
@@ -791,9 +820,9 @@ class WaveWorkflow:
         manager = self.studio.manager
         missing = [r for r in ("camera", "audio_out") if not manager.available(r)]
         if missing:
-            self._fail(f"characterisation needs the {' and the '.join(m.replace('_', ' ') for m in missing)} "
-                       "connected (run it on resources/profiles/ripple-tank.toml on the "
-                       "virtual rig)")
+            roles = " and the ".join(role.replace("_", " ") for role in missing)
+            self._fail(f"characterisation needs the {roles} connected (run it on "
+                       "resources/profiles/ripple-tank.toml on the virtual rig)")
             return None
         low, high = self.actuator.band_hz
         spec = {"name": "actuator-characterisation",
@@ -865,10 +894,10 @@ class WaveWorkflow:
 
         def written(result) -> None:
             path, updated = result
-            self._set_characterisation_state(CharacterisationState.DONE)
+            self._use_actuator(replace(updated, path=Path(path)), self.request)
             self._say(f"G(f) written to {path}")
             self.gain_table_written.emit(path)
-            self._use_actuator(replace(updated, path=Path(path)), self.request)
+            self._set_characterisation_state(CharacterisationState.DONE)
 
         def failed(exc: BaseException) -> None:
             self._set_characterisation_state(CharacterisationState.FAILED)

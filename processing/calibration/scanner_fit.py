@@ -276,8 +276,8 @@ def fit_sheets(orientations: Sequence[OrientationDetections],
                captures: Sequence[OrientationCaptures]) -> SheetFit:
     """The sheet model through every curve's world points (`sheets.select_sheet_model`).
 
-    The order in x is limited by the number of distinct target planes. Warns about sheets
-    seen at one orientation only.
+    The order in x is limited by the number of distinct target planes. A sheet seen at one
+    orientation only is no problem: the model joins the sheets in t.
 
     Raises
     ------
@@ -300,12 +300,7 @@ def fit_sheets(orientations: Sequence[OrientationDetections],
     planes = len({round(math.degrees(o.angle_rad) % 360.0, 3) for o in orientations
                   if o.curve_world})
     model, report = select_sheet_model(points, t_values, max_x_degree=max(planes - 1, 1))
-    warnings = []
-    single = [t for t in seen if sum(t in o.curve_world for o in orientations) < 2]
-    if single:
-        warnings.append(f"sheet(s) {', '.join(f'{t:g}' for t in single)} seen at one "
-                        "orientation only")
-    return SheetFit(model, report, seen, warnings)
+    return SheetFit(model, report, seen, [])
 
 
 # --- 6. what the calibration file records ------------------------------------------------------

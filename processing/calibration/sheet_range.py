@@ -34,16 +34,24 @@ BORDER_MARGIN_PX = 4.0
 
 @dataclass
 class SheetRange:
-    """The sheets to calibrate with: ``first`` … ``last`` (inclusive), and the evidence."""
+    """The sheets to calibrate with, and the evidence.
+
+    ``ranges`` holds, per orientation (in capture order), the first and last probe sheet seen
+    crossing the target there: the calibration spreads each orientation's sheets over its own
+    range, so every sheet it captures crosses the target. ``first`` … ``last`` (inclusive) is
+    their union.
+    """
 
     first: int
     last: int
     hits: dict[str, list[int]] = field(default_factory=dict)      # orientation → probe sheets
     probed: list[int] = field(default_factory=list)
+    ranges: list[tuple[int, int]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {"first_sheet": self.first, "last_sheet": self.last, "probed": list(self.probed),
-                "hits": {k: list(v) for k, v in self.hits.items()}}
+                "hits": {k: list(v) for k, v in self.hits.items()},
+                "ranges": [list(r) for r in self.ranges]}
 
 
 def probe_sheets(sheet_count: int, probes: int) -> list[int]:
@@ -136,19 +144,26 @@ def probe_sheet_range(probes: Sequence[OrientationCaptures], target: TargetDefin
         raise CalibrationError(f"the laser sheets do not cross the target at every orientation "
                                f"(probe sheets seen: {summary}); centre the target on the "
                                "turntable, check the laser, or give the sheet range by hand")
-    union = {t for seen in hits.values() for t in seen}
-    first, last = min(union), max(union)
-    first, last = max(first, 0), min(last, sheet_count - 1)
+    ranges = [(max(min(seen), 0), min(max(seen), sheet_count - 1)) for seen in hits.values()]
+    for (name, _seen), (low, high) in zip(hits.items(), ranges):
+        if high - low + 1 < sheets_needed:
+            raise CalibrationError(f"{name}: only sheets {low} … {high} cross the target "
+                                   f"(need ≥ {sheets_needed}); use more sheets in the sweep "
+                                   "or a larger target")
+    first, last = min(r[0] for r in ranges), max(r[1] for r in ranges)
     if last - first + 1 < sheets_needed:
         raise CalibrationError(f"only sheets {first} … {last} cross the target at every "
                                f"orientation (need ≥ {sheets_needed}); use more sheets in the "
                                "sweep or a larger target")
-    return SheetRange(first, last, hits, sorted(probed))
+    return SheetRange(first, last, hits, sorted(probed), ranges)
 
 
 def describe_range(result: SheetRange) -> str:
     """One line: the range and the probe evidence."""
-    parts = [f"{name}: {len(s)} of {len(result.probed)}" for name, s in result.hits.items()]
+    parts = [f"{name}: {len(s)} of {len(result.probed)}" + (
+        f", sheets {r[0]} … {r[1]}" if r else "")
+        for (name, s), r in zip(result.hits.items(),
+                                result.ranges or [None] * len(result.hits))]
     return (f"sheets {result.first} … {result.last} cross the target (probe sheets seen — "
             + "; ".join(parts) + ")")
 

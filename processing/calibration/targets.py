@@ -152,10 +152,11 @@ class TargetDefinition:
         known = {f for f in cls.__dataclass_fields__ if f != "mount"}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise CalibrationError(f"{source}: unknown key(s) {', '.join(unknown)}")
+            raise CalibrationError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}")
         mount_unknown = sorted(set(mount) - set(TargetMount.__dataclass_fields__))
         if mount_unknown:
-            raise CalibrationError(f"{source}: unknown mount key(s) {', '.join(mount_unknown)}")
+            raise CalibrationError(f"{source}: unknown mount key(s) "
+                                   f"{', '.join(map(repr, mount_unknown))}")
         missing = sorted({"name", "kind", "rows", "cols", "pitch_mm"} - set(data))
         if missing:
             raise CalibrationError(f"{source}: missing key(s) {', '.join(missing)}")

@@ -19,15 +19,18 @@ Geometry is static per turntable angle, so `RigRenderer.precompute` evaluates, f
 pixel, the liquid flux at nodes spaced uniformly in the galvo angle θ along its viewing ray,
 the θ-intervals where the ray is in lit liquid, and the terms at the object surface. A frame
 at galvo angle θ_t is then a cheap interpolation plus erf window per pixel. Precomputations
-are cached per (scene, resolution, angle).
+are cached per (scene, resolution, angle). A precomputation takes seconds to minutes, so the
+renderer says how far it got (`RigRenderer.activity`) for whoever waits on a frame meanwhile.
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import os
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -55,6 +58,12 @@ MIN_COS = 0.05              # rays grazing the sheet: cap the 1/cos path-length 
 SPECULAR_STRENGTH = 60.0    # reflected laser light relative to fluorescence (before the leak)
 BRIGHT_LINE_STRENGTH = 0.6  # diffusely scattered laser re-exciting dye right at the surface
 ROOM_LIGHT = np.array([0.3, 0.8, -1.0]) / np.linalg.norm([0.3, 0.8, -1.0])
+PROGRESS_RAYS = 512         # rays between two progress reports of a ray-by-ray loop
+#: Share of a precomputation's time in each stage, for its progress (measured at 320×240 and
+#: 640×480 with the sphere and the dot target; every stage grows with the pixel count):
+#: viewing-ray crossings, the fan-ray shadow table, the per-pixel blocks; the surface terms
+#: and specks take the rest.
+STAGE_SHARES = {"crossings": 0.18, "shadows": 0.12, "blocks": 0.68}
 
 
 # --- ray / mesh intersection ---------------------------------------------------------------
@@ -102,14 +111,21 @@ class MeshIntersector:
         keep = np.concatenate([[True], np.diff(s) > 1e-6])
         return s[keep], ids[keep]
 
-    def first_hits(self, origins: np.ndarray, directions: np.ndarray,
-                   lengths: np.ndarray) -> np.ndarray:
-        """Distance to the first crossing of each segment (inf where none)."""
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
+                   *, on_progress: Callable[[float], None] | None = None) -> np.ndarray:
+        """Distance to the first crossing of each segment (inf where none).
+
+        ``on_progress(fraction)`` is called every `PROGRESS_RAYS` segments traced.
+        """
         out = np.full(len(origins), np.inf)
-        for i in np.flatnonzero(self.candidates(origins, directions, lengths)):
-            s, _ = self.hits(origins[i], directions[i], float(lengths[i]))
-            if s.size:
-                out[i] = s[0]
+        candidates = np.flatnonzero(self.candidates(origins, directions, lengths))
+        for start in range(0, len(candidates), PROGRESS_RAYS):
+            for i in candidates[start:start + PROGRESS_RAYS]:
+                s, _ = self.hits(origins[i], directions[i], float(lengths[i]))
+                if s.size:
+                    out[i] = s[0]
+            if on_progress is not None:
+                on_progress(min(start + PROGRESS_RAYS, len(candidates)) / len(candidates))
         return out
 
 
@@ -187,6 +203,8 @@ class RigRenderer:
         self._cache: OrderedDict[float, AnglePrecompute] = OrderedDict()
         self._cache_size = cache_size
         self._lock = threading.Lock()
+        self._activity_lock = threading.Lock()       # never held while computing
+        self._activity: tuple[str, float] | None = None
         self._viewing_rays()
 
     # viewing rays (static: the camera and the wall do not move) ----------------------------
@@ -212,11 +230,27 @@ class RigRenderer:
             if cached is not None:
                 self._cache.move_to_end(key)
                 return cached
-            pre = self._precompute(key)
+            self._set_activity((f"preparing the {_degrees_text(key)}° view", 0.0))
+            try:
+                pre = self._precompute(key)
+            finally:
+                self._set_activity(None)
             self._cache[key] = pre
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
             return pre
+
+    def activity(self) -> tuple[str, float] | None:
+        """What the renderer is busy with, for anyone waiting on a frame (any thread).
+
+        Returns
+        -------
+        tuple or None
+            ``(description, fraction done 0…1)`` while a turntable angle is precomputed, e.g.
+            ``("preparing the 180° view", 0.45)``; ``None`` otherwise.
+        """
+        with self._activity_lock:
+            return self._activity
 
     def electrons(self, angle_rad: float, galvo_rad: float, *, laser_on: bool = True,
                   room_light: bool = False, exposure_s: float | None = None) -> np.ndarray:
@@ -277,6 +311,25 @@ class RigRenderer:
         return signal
 
     # precomputation -------------------------------------------------------------------------
+    def _set_activity(self, activity: tuple[str, float] | None) -> None:
+        with self._activity_lock:
+            self._activity = activity
+
+    def _stage(self, name: str, total: int) -> Callable[[float], None]:
+        """A thread-safe reporter of stage ``name``'s progress: called with the count of its
+        ``total`` work items done (blocks may finish in any order), it sets `activity`."""
+        names = list(STAGE_SHARES)
+        start = sum(STAGE_SHARES[n] for n in names[:names.index(name)])
+        share = STAGE_SHARES[name]
+
+        def done(count: float) -> None:
+            fraction = start + share * min(count / total, 1.0) if total else start + share
+            with self._activity_lock:
+                if self._activity is not None and fraction > self._activity[1]:
+                    self._activity = (self._activity[0], fraction)
+
+        return done
+
     def _scene_meshes(self, angle: float):
         setup = self.setup
         mesh = setup.world_mesh(angle)
@@ -300,7 +353,8 @@ class RigRenderer:
                 "transmitted": transmitted, "liquid_path_mm": sc.liquid_path_mm,
                 "liquid_direction": sc.liquid_direction, "in_fan": in_fan}
 
-    def _shadow_table(self, intersector: MeshIntersector, inclusions, galvo_range) -> ShadowTable:
+    def _shadow_table(self, intersector: MeshIntersector, inclusions, galvo_range,
+                      on_progress: Callable[[float], None] | None = None) -> ShadowTable:
         g = self.geometry
         n_g = int(np.clip(2 * self.width, 192, 1600))
         n_f = int(np.clip(self.height, 96, 960))
@@ -315,7 +369,7 @@ class RigRenderer:
         lengths = np.where(rays.valid, g.tank.exit_distance(origins, dirs), 0.0)
         first = np.full(len(origins), np.inf)
         if self.setup.mode == "surface":      # an opaque object (or target) stops the sheet
-            first = intersector.first_hits(origins, dirs, lengths)
+            first = intersector.first_hits(origins, dirs, lengths, on_progress=on_progress)
         if len(inclusions[1]):
             first = np.minimum(first, sphere_first_hits(origins, dirs, *inclusions))
         return ShadowTable(float(galvo[0]), float(galvo[1] - galvo[0]), float(fan[0]),
@@ -333,27 +387,32 @@ class RigRenderer:
         intervals = np.zeros((n, MAX_INTERVALS, 2))
         intervals[:, 0, 1] = exit_mm
         candidates = np.flatnonzero(valid & intersector.candidates(o, d, exit_mm))
-        for i in candidates:
-            s, cells = intersector.hits(o[i], d[i], float(exit_mm[i]))
-            if not s.size:
-                continue
-            first_hit[i], hit_cell[i] = s[0], cells[0]
-            if setup.mode == "surface":
-                intervals[i, 0, 1] = s[0]
-            else:                              # liquid segments between the crossings
-                bounds = np.concatenate([[0.0], s, [exit_mm[i]]])
-                segments = bounds.reshape(-1, 2) if bounds.size % 2 == 0 else \
-                    np.concatenate([bounds, [exit_mm[i]]]).reshape(-1, 2)
-                intervals[i] = 0.0
-                for j, (a, b) in enumerate(segments[:MAX_INTERVALS]):
-                    intervals[i, j] = (a, b)
+        crossings_done = self._stage("crossings", len(candidates))
+        for start in range(0, len(candidates), PROGRESS_RAYS):
+            for i in candidates[start:start + PROGRESS_RAYS]:
+                s, cells = intersector.hits(o[i], d[i], float(exit_mm[i]))
+                if not s.size:
+                    continue
+                first_hit[i], hit_cell[i] = s[0], cells[0]
+                if setup.mode == "surface":
+                    intervals[i, 0, 1] = s[0]
+                else:                              # liquid segments between the crossings
+                    bounds = np.concatenate([[0.0], s, [exit_mm[i]]])
+                    segments = bounds.reshape(-1, 2) if bounds.size % 2 == 0 else \
+                        np.concatenate([bounds, [exit_mm[i]]]).reshape(-1, 2)
+                    intervals[i] = 0.0
+                    for j, (a, b) in enumerate(segments[:MAX_INTERVALS]):
+                        intervals[i, j] = (a, b)
+            crossings_done(start + PROGRESS_RAYS)
         visible_end = np.where(setup.mode == "surface", np.minimum(first_hit, exit_mm), exit_mm)
         visible_end = np.where(valid, visible_end, 0.0)
         # galvo range seen by the camera: θ at the wall and at the visible end of each ray
         ends = g.projector.sheet_coordinates(
             np.concatenate([o[valid], (o + visible_end[:, None] * d)[valid]]), g.n_liquid).galvo_rad
         galvo_range = (float(ends.min()), float(ends.max())) if ends.size else (-0.2, 0.2)
-        shadow = self._shadow_table(intersector, inclusions, galvo_range)
+        shadows_done = self._stage("shadows", 1)
+        shadow = self._shadow_table(intersector, inclusions, galvo_range, shadows_done)
+        shadows_done(1)
         pre = AnglePrecompute(
             galvo_lo=np.zeros(n, np.float32), galvo_span=np.ones(n, np.float32),
             nodes=np.zeros((n, NODES), np.float32),
@@ -364,10 +423,15 @@ class RigRenderer:
             speck_index=np.empty(0, np.int64), speck_galvo=np.empty(0, np.float32),
             speck_amp=np.empty(0, np.float32), shadow=shadow, first_hit_mm=first_hit)
         blocks = [slice(start, min(start + CHUNK, n)) for start in range(0, n, CHUNK)]
+        blocks_done, finished = self._stage("blocks", len(blocks)), itertools.count(1)
+
+        def block(b: slice) -> None:
+            self._precompute_block(pre, b, visible_end[b], intervals[b])
+            blocks_done(next(finished))          # count() is atomic under the GIL
+
         # blocks write disjoint rows; numpy releases the GIL, so the cores share the work
         with ThreadPoolExecutor(max_workers=WORKERS) as pool:
-            list(pool.map(lambda b: self._precompute_block(pre, b, visible_end[b], intervals[b]),
-                          blocks))
+            list(pool.map(block, blocks))
         self._surface_terms(pre, intersector, angle, hit_cell)
         self._specks(pre, visible_end)
         pre.hit_galvo[~np.isfinite(pre.hit_galvo)] = np.nan
@@ -565,6 +629,11 @@ class RigRenderer:
         pre.speck_amp = amp.astype(np.float32)
 
 
+def _degrees_text(angle_rad: float) -> str:
+    """``3.14159…`` → ``"180"``, ``0.3927`` → ``"22.5"`` (never ``"-0"``)."""
+    return f"{round(math.degrees(angle_rad), 1) + 0.0:g}"
+
+
 # --- shared renderers ---------------------------------------------------------------------
 
 _renderers: OrderedDict[tuple, RigRenderer] = OrderedDict()
@@ -582,3 +651,14 @@ def shared_renderer(setup: SceneSetup, width: int, height: int) -> RigRenderer:
         while len(_renderers) > 4:
             _renderers.popitem(last=False)
         return renderer
+
+
+def existing_shared_renderer(setup: SceneSetup, width: int, height: int) -> RigRenderer | None:
+    """The renderer `shared_renderer` made for ``setup`` at this resolution, if any; ``None``
+    too while another thread builds one — it never waits (a display may ask)."""
+    if not _renderers_lock.acquire(blocking=False):
+        return None
+    try:
+        return _renderers.get((setup.key, int(width), int(height)))
+    finally:
+        _renderers_lock.release()

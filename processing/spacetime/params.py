@@ -131,7 +131,8 @@ def params_from_mapping(mapping: dict[str, Any], source: str = "parameters") -> 
     known = {f.name for f in fields(DetectionParams)}
     unknown = sorted(set(table) - known)
     if unknown:
-        raise DetectionError(f"{source}: unknown detection parameter(s) {', '.join(unknown)}; "
+        raise DetectionError(f"{source}: unknown detection parameter(s) "
+                             f"{', '.join(map(repr, unknown))}; "
                              f"known: {', '.join(sorted(known))}")
     values = dict(table)
     if isinstance(values.get("laser_direction"), list):

@@ -43,4 +43,4 @@ def test_text_output_and_bad_resolution(capsys):
     code, out = _run(capsys, "bench", "detect", "--frames", "8", "--resolution", "40x32")
     assert code == 0 and "ratio" in out.out and "same surface: yes" in out.out
     code, out = _run(capsys, "bench", "detect", "--resolution", "big")
-    assert code == 2 and "1280x960" in out.err
+    assert code == 2 and "--resolution 'big'" in out.err and "WIDTHxHEIGHT" in out.err

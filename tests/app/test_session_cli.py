@@ -60,7 +60,7 @@ def test_acquire_records_a_complete_session_and_info_describes_it(tmp_path, caps
     assert info["plan"] == {"name": "sweep",
                             "params": {"sheets": 12, "angles_rad": [0.0], "exposure_s": None}}
     assert info["frame_shape"] == [120, 160] and info["dtype"] == "uint16"
-    assert info["verify"] == {"checked": 12, "corrupt": []}
+    assert info["verify"] == {"checked": 12, "corrupt": [], "missing": []}
     reader = open_session(out)
     assert reader.profile["camera"]["width"] == 160
     sheets = [r["metadata"]["sheet"] for r in reader.frame_records]

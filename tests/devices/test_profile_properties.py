@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from devices.errors import ProfileError
 from devices.profile import ROLES, DeviceProfile, RoleConfig, load_profile, parse_profile
 from resources import VIRTUAL_PROFILE
-from tests.hostile import mutated, scalars, tables, values
+from tests.hostile import mutated, read_damaged, read_or_refused, scalars, tables, values
 
 setting_values = scalars.filter(lambda v: not (isinstance(v, float) and math.isnan(v)))
 
@@ -28,16 +28,12 @@ def profiles(draw) -> DeviceProfile:
     return DeviceProfile(name=draw(st.text(max_size=12)), roles=roles)
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    return tmp_path_factory.mktemp("profiles")
-
 
 @settings(max_examples=150, deadline=None)
 @given(profiles())
-def test_a_valid_profile_round_trips_exactly(folder, profile):
-    (folder / "profile.toml").write_text(tomli_w.dumps(profile.session_mapping()))
-    loaded = load_profile(folder / "profile.toml")
+def test_a_valid_profile_round_trips_exactly(module_tmp_path, profile):
+    (module_tmp_path / "profile.toml").write_text(tomli_w.dumps(profile.session_mapping()))
+    loaded = load_profile(module_tmp_path / "profile.toml")
     assert loaded.name == profile.name and loaded.roles == profile.roles
 
 
@@ -45,20 +41,12 @@ def test_a_valid_profile_round_trips_exactly(folder, profile):
 @given(st.dictionaries(st.sampled_from(("profile", *ROLES)) | st.text(max_size=6),
                        tables(("plugin", "url", "name", "rig")) | values(), max_size=4))
 def test_any_document_is_a_profile_or_refused(document):
-    try:
-        profile = parse_profile(document, "doc.toml")
-    except ProfileError as exc:
-        assert str(exc).startswith("doc.toml: ")
-    else:
-        assert set(profile.roles) <= set(ROLES)
+    profile = read_or_refused(lambda: parse_profile(document, "doc.toml"), ProfileError,
+                              "doc.toml: ")
+    assert profile is None or set(profile.roles) <= set(ROLES)
 
 
 @settings(max_examples=300, deadline=None)
 @given(mutated(VIRTUAL_PROFILE.read_bytes()))
-def test_a_damaged_profile_file_is_read_or_refused(folder, data):
-    path = folder / "damaged.toml"
-    path.write_bytes(data)
-    try:
-        load_profile(path)
-    except ProfileError as exc:
-        assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+def test_a_damaged_profile_file_is_read_or_refused(module_tmp_path, data):
+    read_damaged(load_profile, module_tmp_path / "damaged.toml", data, ProfileError)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 from PySide6.QtCore import Qt
@@ -18,31 +19,45 @@ def _writer(path, steps):
 
 def test_sweep_runs_pauses_resumes_and_cancels_with_devices_safe(qtbot, studio, tmp_path):
     context = studio.context
+    projector = context.devices.manager.device("sheet_projector")
     steps = list(make_plan({"name": "sweep", "params": {"sheets": 400}}))
     writer = _writer(tmp_path / "s", steps)
-    plan = submit_plan(context, steps, name="sweep", writer=writer)
+    # The run stops in on_frame (on its own thread, after the frame is stored) at frame
+    # `hold_at`, until the test has clicked Cancel: the cancel then takes effect at a known
+    # frame, however fast the machine runs the sweep.
+    hold_at, holding, release = [None], threading.Event(), threading.Event()
+
+    def on_frame(index, _frame):
+        if hold_at[0] is not None and index >= hold_at[0]:
+            holding.set()
+            release.wait(20)
+
+    plan = submit_plan(context, steps, name="sweep", writer=writer, on_frame=on_frame)
     row = studio.task_panel.rows[plan.task.id]
     assert not row.pause_button.isHidden(), "plans can be paused from the task panel"
     qtbot.waitUntil(lambda: plan.latest_frame.get()[0] >= 5, timeout=20000)
 
     qtbot.mouseClick(row.pause_button, Qt.LeftButton)
     assert plan.paused and row.pause_button.text() == "Resume"
-    time.sleep(0.3)                      # let the step in progress finish
+    # The runner switches the sweep's laser off when it reaches the pause point (between
+    # steps): from then on the frame count is final.
+    qtbot.waitUntil(lambda: not projector.laser_on, timeout=20000)
     paused_at = plan.latest_frame.get()[0]
-    time.sleep(0.3)
+    time.sleep(0.3)                      # time passes while paused: nothing may be captured
     assert plan.latest_frame.get()[0] == paused_at, "no frame is captured while paused"
-    assert not context.devices.manager.device("sheet_projector").laser_on
+    assert not projector.laser_on
 
+    hold_at[0] = paused_at + 5
     qtbot.mouseClick(row.pause_button, Qt.LeftButton)
-    qtbot.waitUntil(lambda: plan.latest_frame.get()[0] >= paused_at + 5, timeout=20000)
+    assert holding.wait(20), "the resumed sweep did not reach the frame the test holds it at"
+    assert projector.laser_on, "resume switches the laser back on"
     with qtbot.waitSignal(plan.task.finished, timeout=20000):
         qtbot.mouseClick(row.cancel_button, Qt.LeftButton)
-    assert plan.task.state in ("cancelled", "done")
-    assert plan.task.result is None or plan.task.result.status == "cancelled"
-    projector = context.devices.manager.device("sheet_projector")
+        release.set()
+    assert plan.task.state == "cancelled" and plan.task.result is None
     assert projector.laser_on is False
     reader = open_session(tmp_path / "s")
-    assert 10 <= reader.frames_written < 400
+    assert reader.frames_written == paused_at + 6, "the run ends at the step after the cancel"
     assert reader.verify().ok
 
 

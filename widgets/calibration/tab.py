@@ -54,6 +54,8 @@ class CalibrationTab(WorkflowTab):
                                          sessions_root=self.context.sessions_folder)
         self.target_page = TargetPage(self.model.settings.probe_sheets)
         self.capture_page = CapturePage()
+        # over the image: what it waits for (the rig preparing an angle, a plan's device)
+        self.capture_page.view.set_waiting_text(self.model.waiting_text)
         self.results_page = ResultsPage(str(DEFAULT_CALIBRATION))
         self.validation_page = ValidationPage()
         self.volume_view = VolumeView(self.context, self.results_page.volume_box,
@@ -201,8 +203,9 @@ class CalibrationTab(WorkflowTab):
             self.fit_failed.emit(text)
 
     def _progress(self, fraction, text: str) -> None:
-        percent = "" if fraction is None else f" ({100 * fraction:.0f} %)"
-        self.capture_page.detection_label.setText(f"{text}{percent}")
+        # the plan's share first: the text may end in a percentage of its own (a device's)
+        percent = "" if fraction is None else f"{100 * fraction:.0f} % · "
+        self.capture_page.detection_label.setText(f"{percent}{text}")
 
     def _source_changed(self) -> None:
         self.capture_page.clear_overlay()

@@ -1,7 +1,13 @@
-"""Each role with its plugin, connection and state; the plugin registry with import errors."""
+"""Each role with its plugin, connection and state; the plugin registry with import errors.
+
+The tree shows role, state and plugin (kind, for the registry's plugins) in columns that fit
+their longest text; the connection URL or module is in each row's tooltip and in the details
+line below the tree, so the panel needs no sideways scrolling (`DevicePanel.sizeHint` is the
+width the columns need).
+"""
 from __future__ import annotations
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QBrush, QColor
 from PySide6.QtWidgets import (QHBoxLayout, QHeaderView, QLabel, QPushButton, QTreeWidget,
                                QTreeWidgetItem, QVBoxLayout, QWidget)
@@ -15,6 +21,9 @@ STATE_COLOURS = {
     "disconnected": "#718096", "not configured": "#a0aec0",
 }
 COLUMNS = ["Role / plugin", "State", "Plugin / kind", "Connection / module"]
+CONNECTION_COLUMN = 3                  # kept in the items, shown in tooltips and the details
+PLUGIN_STATES = ("ok", "import error")
+INDENTATION_PX = 14
 
 
 class DevicePanel(QWidget):
@@ -26,7 +35,17 @@ class DevicePanel(QWidget):
         self.tree = QTreeWidget()
         self.tree.setHeaderLabels(COLUMNS)
         self.tree.setRootIsDecorated(True)
-        self.tree.header().setSectionResizeMode(QHeaderView.ResizeToContents)
+        self.tree.setIndentation(INDENTATION_PX)
+        self.tree.setColumnHidden(CONNECTION_COLUMN, True)
+        header = self.tree.header()
+        header.setStretchLastSection(False)
+        header.setSectionResizeMode(QHeaderView.ResizeToContents)
+        # the state column is as wide as its longest possible text, so a state that changes
+        # (connecting, not configured, import error) never widens the tree
+        header.setSectionResizeMode(1, QHeaderView.Fixed)
+        metrics = self.tree.fontMetrics()
+        header.resizeSection(1, max([header.sectionSizeHint(1)] + [
+            metrics.horizontalAdvance(text) + 12 for text in (*STATE_COLOURS, *PLUGIN_STATES)]))
         self.role_items: dict[str, QTreeWidgetItem] = {}
         self.roles_root = QTreeWidgetItem([f"Profile: {context.devices.profile.name}"])
         self.plugins_root = QTreeWidgetItem(["Plugins"])
@@ -64,19 +83,33 @@ class DevicePanel(QWidget):
     def _fill_plugins(self) -> None:
         bad = 0
         for name, info in sorted(self.context.plugins.items()):
-            state = "ok" if info.ok else "import error"
+            state = PLUGIN_STATES[0] if info.ok else PLUGIN_STATES[1]
             item = QTreeWidgetItem([name, state, info.kind or "?", info.target])
+            item.setToolTip(2, info.target)
             if not info.ok:
+                # the reason is the row's tooltip and, selected, the details line (a child
+                # row holding the message would make the name column as wide as the message)
                 bad += 1
                 item.setForeground(1, QBrush(QColor(STATE_COLOURS["error"])))
                 item.setToolTip(1, info.traceback or info.error or "")
                 item.setToolTip(0, info.error or "")
-                item.addChild(QTreeWidgetItem([info.error or "", "", "", ""]))
             self.plugins_root.addChild(item)
         self.plugins_root.setText(1, f"{bad} failed" if bad else "all ok")
         if bad:
             self.plugins_root.setForeground(1, QBrush(QColor(STATE_COLOURS["error"])))
             self.plugins_root.setExpanded(True)
+
+    def sizeHint(self) -> QSize:  # noqa: N802 (Qt)
+        """Wide enough for every shown column, with the tree's frame and a scroll bar."""
+        tree, header = self.tree, self.tree.header()
+        columns = sum(max(tree.sizeHintForColumn(c), header.sectionSizeHint(c))
+                      if header.sectionResizeMode(c) != QHeaderView.Fixed
+                      else header.sectionSize(c)
+                      for c in range(len(COLUMNS)) if not tree.isColumnHidden(c))
+        margins = self.layout().contentsMargins()
+        width = (columns + 2 * tree.frameWidth() + tree.verticalScrollBar().sizeHint().width()
+                 + margins.left() + margins.right())
+        return QSize(max(width, super().sizeHint().width()), super().sizeHint().height())
 
     def selected_role(self) -> str | None:
         item = self.tree.currentItem()
@@ -89,7 +122,8 @@ class DevicePanel(QWidget):
             config = slot.config
             item.setText(1, slot.state)
             item.setText(2, config.plugin if config else "—")
-            item.setText(3, config.url if config else "")
+            item.setText(CONNECTION_COLUMN, config.url if config else "")
+            item.setToolTip(2, config.url if config else "")
             item.setForeground(1, QBrush(QColor(STATE_COLOURS.get(slot.state, "#000000"))))
             tip = slot.error or slot.identity or ""
             item.setToolTip(1, tip)
@@ -113,7 +147,10 @@ class DevicePanel(QWidget):
                                      f"{plugin.name} ({plugin.kind}) from {plugin.target}, "
                                      f"fills {', '.join(plugin.roles)}")
             else:
-                self.details.setText("Select a role to see its device.")
+                failed = [p.name for p in self.context.plugins.values() if not p.ok]
+                self.details.setText("Select a role to see its device." + (
+                    f" {len(failed)} plugin(s) failed to import ({', '.join(failed)}): select "
+                    "one for the reason." if failed else ""))
             return
         if slot.config is None:
             self.details.setText(f"{ROLE_LABELS[slot.role]}: not in this profile.")

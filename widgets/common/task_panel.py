@@ -90,7 +90,8 @@ class TaskPanel(QWidget):
         self._rows_layout = QVBoxLayout(self._container)
         self._rows_layout.setContentsMargins(0, 0, 0, 0)
         self._rows_layout.addStretch(1)
-        scroll = QScrollArea()
+        # a list of rows: it scrolls vertically, and its rows never need to scroll sideways
+        self.scroll_area = scroll = QScrollArea()
         scroll.setWidgetResizable(True)
         scroll.setWidget(self._container)
         self.summary = QLabel("No tasks")

@@ -5,10 +5,13 @@ The view never waits for frames: a QTimer pulls the newest frame from a `FrameSo
 (anything with ``get() -> (index, frame)``) and only redraws when the index changed. The
 source is the live stream's or the sweep's mailbox, or — browsing a stack — `StackFrames`,
 the stack's frame at the t cursor. `DisplayPacer` keeps the views within their share of the
-GUI thread while a sweep records.
+GUI thread while a sweep records. While no frame comes because the studio waits for something
+(the virtual rig preparing a turntable angle), the same timer asks the model what, and the
+view says it over the image (`LiveImageView.set_waiting_text`).
 """
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Protocol
 
@@ -25,6 +28,7 @@ DISPLAY_INTERVAL_MS = 40          # 25 Hz
 #: and the live detector keep the CPU they need.
 DISPLAY_BUDGET = 0.3
 MAX_INTERVAL_MS = 500
+WAITING_POLL_S = 0.3              # how often the view asks what a frame waits for
 
 
 class FrameSource(Protocol):
@@ -91,6 +95,14 @@ class LiveImageView(QWidget):
         self.image_item.setLevels((0.0, white_level))
         self._plot.addItem(self.image_item)
         self.caption = QLabel("no frame yet")
+        # over the image, outside the layout: showing it never moves the controls
+        self.waiting_label = QLabel(self._plot.viewport())
+        self.waiting_label.setWordWrap(True)
+        self.waiting_label.setStyleSheet("background: rgba(0, 0, 0, 170); color: #ffd24a; "
+                                         "padding: 6px; border-radius: 4px;")
+        self.waiting_label.hide()
+        self._waiting: Callable[[], str | None] | None = None
+        self._waiting_due = 0.0
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self._plot, 1)
@@ -100,6 +112,37 @@ class LiveImageView(QWidget):
         self.timer = QTimer(self)
         self.timer.setInterval(DISPLAY_INTERVAL_MS)
         self.timer.timeout.connect(self.refresh)
+
+    def set_waiting_text(self, provider: Callable[[], str | None] | None) -> None:
+        """Ask ``provider()`` (the model, cheap and non-blocking) every `WAITING_POLL_S` what
+        the image waits for, and show its text over the image (None: nothing, hidden)."""
+        self._waiting, self._waiting_due = provider, 0.0
+        if provider is None:
+            self._show_waiting(None)
+
+    @property
+    def waiting_text(self) -> str:
+        """The text shown over the image ("" when none)."""
+        return self.waiting_label.text() if self.waiting_label.isVisibleTo(self) else ""
+
+    def _show_waiting(self, text: str | None) -> None:
+        if not text:
+            self.waiting_label.hide()
+            return
+        if text != self.waiting_label.text() or self.waiting_label.isHidden():
+            self.waiting_label.setText(text)
+            self._place_waiting_label()
+            self.waiting_label.show()
+
+    def _place_waiting_label(self) -> None:
+        viewport = self._plot.viewport()
+        width = max(viewport.width() - 16, 40)
+        self.waiting_label.setGeometry(8, 8, width, self.waiting_label.heightForWidth(width))
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 (Qt)
+        super().resizeEvent(event)
+        if not self.waiting_label.isHidden():
+            self._place_waiting_label()
 
     def set_white_level(self, level: float) -> None:
         self.image_item.setLevels((0.0, float(level)))
@@ -119,12 +162,22 @@ class LiveImageView(QWidget):
         return self._shown_index
 
     def refresh(self) -> None:
-        """Draw the source's newest frame if it is new (called by the timer)."""
+        """Draw the source's newest frame if it is new (called by the timer); say what the
+        image waits for, every `WAITING_POLL_S` (and at once when a frame came while it said
+        so: the text goes with the wait)."""
+        drawn = self._draw_newest()
+        now = time.monotonic()
+        shown = not self.waiting_label.isHidden()
+        if self._waiting is not None and (drawn and shown or now >= self._waiting_due):
+            self._waiting_due = now + WAITING_POLL_S
+            self._show_waiting(self._waiting())
+
+    def _draw_newest(self) -> bool:
         if self._source is None:
-            return
+            return False
         index, frame = self._source.get()
         if frame is None or index == self._shown_index:
-            return
+            return False
         image = np.asarray(frame.image)
         self.image_item.setImage(image, autoLevels=False)
         self._shown_index = index
@@ -139,3 +192,4 @@ class LiveImageView(QWidget):
         self.caption.setText(f"frame {index}: {image.shape[1]}×{image.shape[0]}"
                              + (", " + ", ".join(details) if details else ""))
         self.frame_shown.emit(index)
+        return True

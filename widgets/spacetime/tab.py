@@ -50,6 +50,7 @@ class SpaceTimeTab(WorkflowTab):
                                        params=self.params_panel.params(), owner=self.title)
         self.view = LiveImageView()
         self.view.setMinimumSize(160, 120)
+        self.view.set_waiting_text(self.model.waiting_text)    # e.g. the rig preparing an angle
         self.views = SpaceTimeViews()
         self.points_page = PointsPage(context.jobs)
         self.pages = QTabWidget()
@@ -243,6 +244,9 @@ class SpaceTimeTab(WorkflowTab):
         model = self.model
         stack = model.stack
         if stack is None:
+            waiting = model.waiting_text() if model.recording else None
+            if waiting:                           # no first frame yet: say what it waits for
+                self.status_label.setText(waiting)
             return
         snapshot = stack.snapshot()
         if not force and snapshot.frames == self.views.shown_frames and not model.recording \
@@ -265,7 +269,8 @@ class SpaceTimeTab(WorkflowTab):
         if t is not None:
             self.t_label.setText(f"t: {t} / {stack.capacity - 1}")
         if model.recording:
-            self.status_label.setText(describe_progress(snapshot, stack.capacity))
+            self.status_label.setText(model.waiting_text()
+                                      or describe_progress(snapshot, stack.capacity))
 
     # 3D ------------------------------------------------------------------------------------------
     def _page_changed(self, index: int) -> None:

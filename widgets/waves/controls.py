@@ -65,13 +65,21 @@ class FrequencyTable(QTableWidget):
         self.setHorizontalHeaderLabels(["x (left)", "y (right)"])
         self.horizontalHeader().setSectionResizeMode(QHeaderView.Stretch)
         self.verticalHeader().setDefaultSectionSize(22)
-        self.setMinimumHeight(80)
         self.itemChanged.connect(self._changed)
+        self._fit_rows(5)
+
+    def _fit_rows(self, rows: int) -> None:
+        """As tall as ``rows`` rows (at most 5; more scroll), so the buttons below stay in view."""
+        shown = min(max(rows, 1), 5)
+        height = (self.horizontalHeader().sizeHint().height() + 2 * self.frameWidth()
+                  + shown * self.verticalHeader().defaultSectionSize())
+        self.setFixedHeight(height)
 
     def show_sets(self, frequencies_x_hz, frequencies_y_hz) -> None:
         self.blockSignals(True)
         rows = max(len(frequencies_x_hz), len(frequencies_y_hz))
         self.setRowCount(rows)
+        self._fit_rows(rows)
         for col, values in enumerate((frequencies_x_hz, frequencies_y_hz)):
             for row in range(rows):
                 text = f"{values[row]:g}" if row < len(values) else ""

@@ -16,7 +16,9 @@ CURVES = (("arcsine (1 term)", "#1f77b4", Qt.SolidLine),
           ("n-fold convolution", "#2ca02c", Qt.SolidLine),
           ("Gaussian", "#d62728", Qt.DashLine),
           ("Ward lobe", "#9467bd", Qt.DotLine))
-IMAGE_TITLES = ("Predicted highlight", "Laser trajectory (mean)", "Checkerboard seen in it")
+# two lines each: the three images share a narrow column at the default window size
+IMAGE_TITLES = ("Predicted highlight<br>(Gaussian)", "Laser trajectory<br>(time average)",
+                "Checkerboard seen<br>in it")
 
 
 class WavePreviews(QWidget):
@@ -29,9 +31,9 @@ class WavePreviews(QWidget):
         pdfs.setBackground("w")
         self.pdf_plots, self.pdf_curves = [], []
         for col, axis in enumerate("xy"):
-            plot = pdfs.addPlot(row=0, col=col, title=f"Reflection angle δ_{axis} PDF")
+            plot = pdfs.addPlot(row=0, col=col, title=f"PDF of δ_{axis}")
             plot.addLegend(offset=(5, 5), labelTextSize="7pt")
-            plot.setLabel("bottom", f"δ_{axis}", units="rad")
+            plot.setLabel("bottom", f"reflection angle δ_{axis}", units="rad")
             curves = {"histogram": pg.PlotDataItem(
                 stepMode="center", fillLevel=0, brush=(120, 120, 120, 70),
                 pen=pg.mkPen("#777777"), name="synthesized field")}
@@ -76,4 +78,5 @@ class WavePreviews(QWidget):
                                                       preview.highlight_trajectory)):
             item.setImage(image, levels=(0.0, max(float(image.max()), 1e-12)))
         self.checker_item.setImage(preview.checkerboard * 255, levels=(0, 255))
-        self.checker_label.setText(f"Checkerboard, R(30°) = {preview.fresnel:.3f}", size="8pt")
+        self.checker_label.setText(f"Checkerboard seen<br>(R at 30° = {preview.fresnel:.3f})",
+                                   size="8pt")

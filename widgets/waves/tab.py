@@ -77,8 +77,9 @@ class WavesTab(WorkflowTab):
         row.setContentsMargins(0, 0, 0, 0)
         row.addWidget(self._build_request_box(), 0, Qt.AlignTop)
         second = QVBoxLayout()
-        second.addWidget(self._build_frequency_box(), 1)
+        second.addWidget(self._build_frequency_box())
         second.addWidget(self._build_characterisation_box())
+        second.addStretch(1)
         row.addLayout(second)
         # at the default sizes everything fits; on a smaller screen the controls scroll
         scroll = QScrollArea()
@@ -135,9 +136,9 @@ class WavesTab(WorkflowTab):
         self.achievable_button.setVisible(False)
         self.achievable_button.clicked.connect(self.model.use_achievable_alpha)
         self.warning_label = wrapped_label("warning", WARNING_STYLE)
-        strip.addWidget(self.output_message, 0, 0)
-        strip.addWidget(self.status_label, 0, 1, 1, 2)
-        strip.addWidget(self.headroom_label, 1, 0, 1, 2)
+        strip.addWidget(self.output_message, 0, 0, 1, 3)
+        strip.addWidget(self.headroom_label, 1, 0)
+        strip.addWidget(self.status_label, 1, 1)
         strip.addWidget(self.achievable_button, 1, 2)
         strip.addWidget(self.warning_label, 2, 0, 1, 3)
         strip.setColumnStretch(0, 1)
@@ -203,7 +204,7 @@ class WavesTab(WorkflowTab):
         self.default_button = QPushButton("Default set")
         self.default_button.setObjectName("default-frequencies")
         self.default_button.clicked.connect(self.model.use_default_frequencies)
-        layout.addWidget(self.frequency_table, 1)
+        layout.addWidget(self.frequency_table)
         layout.addWidget(self.verdict_label)
         layout.addWidget(self.default_button)
         return box
@@ -232,15 +233,14 @@ class WavesTab(WorkflowTab):
     # -- the model's state on screen -----------------------------------------------------------
     def _connect_model(self) -> None:
         model = self.model
-        model.request_changed.connect(lambda _r: self._show_request())
+        model.request_changed.connect(lambda _r: self._show_plan())   # a refusal shows the old
         model.plan_changed.connect(lambda _p: self._show_plan())
         model.actuator_changed.connect(lambda _a: self._show_actuator())
         model.preview_ready.connect(self._show_preview)
         model.outputs_changed.connect(self._show_outputs)
         model.stream_state_changed.connect(self._show_stream_state)
         model.characterisation_changed.connect(self._show_characterisation)
-        model.gain_table_written.connect(lambda path: self.context.notifier.info(
-            f"actuator gain table written to {path}", source="waves"))
+        model.gain_table_written.connect(self._gain_table_written)
         model.exported.connect(lambda path: self.context.notifier.info(f"wrote {path}",
                                                                        source="waves"))
         model.characterisation_progress.connect(lambda _f, text: self.char_label.setText(text))
@@ -352,8 +352,10 @@ class WavesTab(WorkflowTab):
                  CharacterisationState.CANCELLING: "cancelling…"}
         if state in texts:
             self.char_label.setText(texts[state])
-        elif state is CharacterisationState.DONE:
-            self.char_label.setText(f"G(f) written to {self.model.actuator.path}")
+
+    def _gain_table_written(self, path: Path) -> None:
+        self.char_label.setText(f"G(f) written to {path}")
+        self.context.notifier.info(f"actuator gain table written to {path}", source="waves")
 
     def _show_message(self, text: str, is_error: bool) -> None:
         self.status_label.setText(text)

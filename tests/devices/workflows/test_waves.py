@@ -384,3 +384,27 @@ def test_characterisation_can_be_cancelled(studio_on, tmp_path):
     jobs.wait_until(lambda: model.characterisation_state is CharacterisationState.CANCELLED, 60)
     assert not (tmp_path / "actuators" / "tank.toml").exists()
     assert not model.studio.manager.device("audio_out").running
+
+
+def test_a_set_the_actuator_cannot_play_is_refused_and_the_request_stays(studio_on, tmp_path):
+    model, _ = model_on(studio_on, tmp_path, previews=False)
+    before, plan = model.request, model.plan
+    shown = record(model.request_changed)
+    failures = record(model.failed)
+    assert not model.set_frequencies([20.0, 25.0], [22.0, 27.0])    # below the 150 Hz table
+    assert model.request == before and model.plan is plan
+    assert shown == [(before,)]                # the views are told to show the old request
+    assert len(failures) == 1 and "outside the gain table" in failures[0][0]
+
+
+def test_channel_arrays_put_x_left_y_right_and_silence_elsewhere():
+    from devices.workflows.waves import channel_arrays
+
+    plan = plan_synthesis(0.1, 0.05, actuator=load_actuator("small"))
+    freqs, amps, phases = plan.channel_arrays()
+    for channels in (1, 2, 4):
+        f, a, p = channel_arrays(plan, channels)
+        assert f.shape == a.shape == p.shape == (channels, freqs.shape[1])
+        np.testing.assert_array_equal(f[:2], freqs[:channels])
+        np.testing.assert_array_equal(a[:2], amps[:channels])
+        assert not np.any(a[2:])

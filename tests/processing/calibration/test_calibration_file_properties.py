@@ -15,7 +15,7 @@ from processing.calibration.calibration_file import (MAX_SHEET_DEGREE, ScannerCa
 from processing.calibration.errors import CalibrationError
 from processing.calibration.rays import RayField
 from processing.calibration.sheets import SheetModel
-from tests.hostile import mutated
+from tests.hostile import mutated, read_damaged
 
 TERMS = [(ix, iy) for ix in range(MAX_SHEET_DEGREE + 1) for iy in range(MAX_SHEET_DEGREE + 1)
          if ix + iy <= MAX_SHEET_DEGREE]
@@ -53,15 +53,11 @@ def calibrations(draw) -> ScannerCalibration:
                               np.stack([low, high]), {"created": "2024-01-01", **extra}, laser)
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    return tmp_path_factory.mktemp("calibrations")
-
 
 @settings(max_examples=120, deadline=None)
 @given(calibrations())
-def test_a_valid_calibration_round_trips_exactly(folder, calibration):
-    path = save_calibration(folder / "calib.npz", calibration)
+def test_a_valid_calibration_round_trips_exactly(module_tmp_path, calibration):
+    path = save_calibration(module_tmp_path / "calib.npz", calibration)
     loaded = load_calibration(path, expected_resolution=calibration.resolution)
     for name in ("origin", "direction", "residual_mm"):
         np.testing.assert_array_equal(getattr(loaded.rays, name),
@@ -80,7 +76,7 @@ def test_a_valid_calibration_round_trips_exactly(folder, calibration):
 
 
 @pytest.fixture(scope="module")
-def valid_bytes(folder) -> bytes:
+def valid_bytes(module_tmp_path) -> bytes:
     vv, uu = np.mgrid[0:3, 0:4].astype(float)
     origin = np.stack([uu, vv, np.zeros_like(uu)], axis=-1)
     direction = np.broadcast_to([0.0, 0.0, 1.0], origin.shape).copy()
@@ -90,17 +86,12 @@ def valid_bytes(folder) -> bytes:
                                                 np.array([[1.0, 2.0], [0.1, 0.0]]), "plane-t1"),
                                      np.array([[-5.0, -5, -5], [5, 5, 5]]),
                                      laser_direction=np.zeros((3, 4, 2), np.float32))
-    return save_calibration(folder / "valid.npz", calibration).read_bytes()
+    return save_calibration(module_tmp_path / "valid.npz", calibration).read_bytes()
 
 
 @settings(max_examples=400, deadline=None)
 @given(st.data())
-def test_a_damaged_calibration_is_read_or_refused(folder, valid_bytes, data):
-    path = folder / "damaged.npz"
-    path.write_bytes(data.draw(mutated(valid_bytes)))
-    try:
-        loaded = load_calibration(path)
-    except CalibrationError as exc:
-        assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
-    else:
-        assert loaded.resolution == (4, 3)
+def test_a_damaged_calibration_is_read_or_refused(module_tmp_path, valid_bytes, data):
+    loaded = read_damaged(load_calibration, module_tmp_path / "damaged.npz",
+                          data.draw(mutated(valid_bytes)), CalibrationError)
+    assert loaded is None or loaded.resolution == (4, 3)

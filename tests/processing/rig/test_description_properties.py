@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from processing.rig.description import (DEFAULT_RIG_FILE, RigError, RigGeometry, default_rig,
                                          load_rig)
-from tests.hostile import mutated, tables, values
+from tests.hostile import mutated, read_damaged, read_or_refused, tables, values
 
 # overrides whose sections and keys are mostly the rig's own, so every check behind them runs
 OVERRIDES = st.fixed_dictionaries({}, optional={
@@ -18,28 +18,17 @@ OVERRIDES = st.fixed_dictionaries({}, optional={
                                                                      values(), max_size=2)
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    return tmp_path_factory.mktemp("rigs")
-
 
 @settings(max_examples=200, deadline=None)
 @given(OVERRIDES)
 def test_any_override_is_a_rig_or_refused(override):
-    try:
-        rig = load_rig(override)
-    except RigError as exc:
-        assert str(exc).startswith("rig")
-    else:
+    rig = read_or_refused(lambda: load_rig(override), RigError, "rig")
+    if rig is not None:
         RigGeometry(rig, 32, 24, "surface")      # a validated rig builds its optics
 
 
 @settings(max_examples=200, deadline=None)
 @given(mutated(DEFAULT_RIG_FILE.read_bytes()))
-def test_a_damaged_rig_file_is_read_or_refused(folder, data):
-    path = folder / "damaged.toml"
-    path.write_bytes(data)
-    try:
-        load_rig(path)
-    except RigError as exc:
-        assert str(exc).startswith(f"{path}") and "\n" not in str(exc)
+def test_a_damaged_rig_file_is_read_or_refused(module_tmp_path, data):
+    path = module_tmp_path / "damaged.toml"               # the message goes on "{path}: " or "{path}.key"
+    read_damaged(load_rig, path, data, RigError, prefix=str(path))

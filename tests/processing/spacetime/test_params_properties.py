@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from processing.spacetime.params import (SEGMENT_MODES, DetectionError, DetectionParams,
                                          default_params_path, load_params, params_from_mapping)
-from tests.hostile import mutated, tables
+from tests.hostile import mutated, read_damaged, read_or_refused, tables
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
 valid_params = st.builds(
@@ -23,36 +23,24 @@ valid_params = st.builds(
 NAMES = tuple(f.name for f in fields(DetectionParams))
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    return tmp_path_factory.mktemp("params")
-
 
 @settings(max_examples=150, deadline=None)
 @given(valid_params, st.booleans())
-def test_valid_parameters_round_trip_exactly(folder, params, in_a_table):
+def test_valid_parameters_round_trip_exactly(module_tmp_path, params, in_a_table):
     document = {"detection": params.to_dict()} if in_a_table else params.to_dict()
-    (folder / "params.toml").write_text(tomli_w.dumps(document))
-    assert load_params(folder / "params.toml") == params
+    (module_tmp_path / "params.toml").write_text(tomli_w.dumps(document))
+    assert load_params(module_tmp_path / "params.toml") == params
 
 
 @settings(max_examples=150, deadline=None)
 @given(tables(NAMES) | st.fixed_dictionaries({"detection": tables(NAMES)}))
 def test_any_table_is_parameters_or_refused(table):
-    try:
-        params = params_from_mapping(table, "doc.toml")
-    except DetectionError as exc:
-        assert str(exc).startswith("doc.toml: ")
-    else:
-        assert params == params.with_changes()      # valid: it survives its own checks
+    params = read_or_refused(lambda: params_from_mapping(table, "doc.toml"), DetectionError,
+                             "doc.toml: ")
+    assert params is None or params == params.with_changes()  # valid: survives its own checks
 
 
 @settings(max_examples=300, deadline=None)
 @given(mutated(default_params_path().read_bytes()))
-def test_a_damaged_parameter_file_is_read_or_refused(folder, data):
-    path = folder / "damaged.toml"
-    path.write_bytes(data)
-    try:
-        load_params(path)
-    except DetectionError as exc:
-        assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+def test_a_damaged_parameter_file_is_read_or_refused(module_tmp_path, data):
+    read_damaged(load_params, module_tmp_path / "damaged.toml", data, DetectionError)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from processing.waves.actuators import (ActuatorProfile, ActuatorProfileError, ResonanceModel,
                                         load_actuator, parse_actuator, save_actuator)
 from resources import resource_path
-from tests.hostile import mutated, tables, values
+from tests.hostile import mutated, read_damaged, read_or_refused, tables, values
 
 SHIPPED = resource_path("actuators", "small.toml")
 positive = st.floats(min_value=1e-9, max_value=1e6, allow_nan=False, allow_infinity=False)
@@ -38,17 +38,13 @@ def profiles(draw) -> ActuatorProfile:
         checker_pitch_mm=draw(positive), checker_distance_mm=draw(positive))
 
 
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    return tmp_path_factory.mktemp("actuators")
-
 
 @settings(max_examples=150, deadline=None)
 @given(profiles())
-def test_a_valid_profile_round_trips_exactly(folder, profile):
-    loaded = load_actuator(save_actuator(profile, folder / "profile.toml"))
+def test_a_valid_profile_round_trips_exactly(module_tmp_path, profile):
+    loaded = load_actuator(save_actuator(profile, module_tmp_path / "profile.toml"))
     assert loaded.to_toml_dict() == profile.to_toml_dict()
-    assert loaded.path == folder / "profile.toml"
+    assert loaded.path == module_tmp_path / "profile.toml"
 
 
 @settings(max_examples=200, deadline=None)
@@ -60,20 +56,12 @@ def test_a_valid_profile_round_trips_exactly(folder, profile):
     "simulation": tables(("resonance_hz", "quality", "peak_gain_m_per_unit")),
     "display": tables(("checker_pitch_mm", "checker_distance_mm"))}))
 def test_any_document_is_a_profile_or_refused(document):
-    try:
-        profile = parse_actuator(document, source="doc.toml")
-    except ActuatorProfileError as exc:
-        assert str(exc).startswith("doc.toml: ")
-    else:
-        assert profile.band_hz[0] < profile.band_hz[1]
+    profile = read_or_refused(lambda: parse_actuator(document, source="doc.toml"),
+                              ActuatorProfileError, "doc.toml: ")
+    assert profile is None or profile.band_hz[0] < profile.band_hz[1]
 
 
 @settings(max_examples=300, deadline=None)
 @given(mutated(SHIPPED.read_bytes()))
-def test_a_damaged_profile_file_is_read_or_refused(folder, data):
-    path = folder / "damaged.toml"
-    path.write_bytes(data)
-    try:
-        load_actuator(path)
-    except ActuatorProfileError as exc:
-        assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+def test_a_damaged_profile_file_is_read_or_refused(module_tmp_path, data):
+    read_damaged(load_actuator, module_tmp_path / "damaged.toml", data, ActuatorProfileError)

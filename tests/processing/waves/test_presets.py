@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from processing.waves.presets import MAX_TERMS, PRESET_FORMAT, PresetError, check_preset, \
     read_preset, write_preset
 from resources import resource_path
-from tests.hostile import mutated, tables, values
+from tests.hostile import mutated, read_damaged, read_or_refused, tables, values
 
 KEYS = ("format", "alpha_x", "alpha_y", "terms", "level", "actuator", "frequencies_x_hz",
         "frequencies_y_hz")
@@ -24,11 +24,6 @@ presets = st.fixed_dictionaries(
               "frequencies_x_hz": st.lists(positive, max_size=MAX_TERMS),
               "frequencies_y_hz": st.lists(positive, max_size=MAX_TERMS)})
 SHIPPED = resource_path("presets", "waves", "anisotropic-small.json")
-
-
-@pytest.fixture(scope="module")
-def folder(tmp_path_factory):
-    return tmp_path_factory.mktemp("presets")
 
 
 def test_the_shipped_presets_are_valid():
@@ -55,29 +50,22 @@ def test_a_bad_field_is_named(tmp_path, change, field):
 
 @settings(max_examples=150, deadline=None)
 @given(presets)
-def test_a_valid_preset_round_trips_exactly(folder, preset):
-    write_preset(folder / "preset.json", preset)
-    assert read_preset(folder / "preset.json") == {**preset, "format": PRESET_FORMAT}
+def test_a_valid_preset_round_trips_exactly(module_tmp_path, preset):
+    write_preset(module_tmp_path / "preset.json", preset)
+    assert read_preset(module_tmp_path / "preset.json") == {**preset, "format": PRESET_FORMAT}
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.one_of(tables(KEYS), values(KEYS)))
 def test_any_document_is_a_preset_or_refused(document):
-    try:
-        checked = check_preset(document, "doc.json")
-    except PresetError as exc:
-        assert str(exc).startswith("doc.json: ")
-    else:
+    checked = read_or_refused(lambda: check_preset(document, "doc.json"), PresetError,
+                              "doc.json: ")
+    if checked is not None:
         assert 1 <= checked["terms"] <= MAX_TERMS
         assert all(math.isfinite(checked[k]) for k in ("alpha_x", "alpha_y", "level"))
 
 
 @settings(max_examples=300, deadline=None)
 @given(mutated(SHIPPED.read_bytes()))
-def test_a_damaged_preset_file_is_read_or_refused(folder, data):
-    path = folder / "damaged.json"
-    path.write_bytes(data)
-    try:
-        read_preset(path)
-    except PresetError as exc:
-        assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+def test_a_damaged_preset_file_is_read_or_refused(module_tmp_path, data):
+    read_damaged(read_preset, module_tmp_path / "damaged.json", data, PresetError)
