@@ -48,6 +48,11 @@ class MainWindow(QMainWindow):
         self.splitDockWidget(self.docks["tasks"], self.docks["notifications"], Qt.Horizontal)
         self._build_menus()
         self.status_label = QLabel()
+        # as wide as its longest text from the start: the status bar does not jump (and the
+        # text is never cut) while short tasks come and go
+        self.status_label.setMinimumWidth(
+            self.status_label.fontMetrics().horizontalAdvance("99 tasks running") + 8)
+        self.status_label.setAlignment(Qt.AlignRight | Qt.AlignVCenter)
         self.statusBar().addPermanentWidget(self.status_label)
         # bound methods, not lambdas: Qt drops the connections when the window is destroyed
         context.tasks.task_added.connect(self._update_status)
@@ -129,4 +134,6 @@ class MainWindow(QMainWindow):
 
     def closeEvent(self, event: QCloseEvent) -> None:
         self.save_settings()
+        for tab in self.tabs:        # each tab stops its streams and timers, closes its views
+            tab.close()
         super().closeEvent(event)

@@ -126,6 +126,7 @@ def _intrinsics_text(data: dict[str, Any]) -> str:
 
 
 def calibrate_scanner_command(args: argparse.Namespace) -> int:
+    from processing.calibration.captures import DamagedCaptures
     from processing.io.atomic import WriteError, check_writable
 
     try:
@@ -135,6 +136,8 @@ def calibrate_scanner_command(args: argparse.Namespace) -> int:
         result = fit_session(args.session, args.out, target=args.target,
                              sheet_edge=args.sheet_edge, baseline=not args.no_baseline,
                              skip_damaged=args.skip_damaged)
+    except DamagedCaptures as exc:
+        raise CommandError(f"{exc} — fit without it with --skip-damaged") from None
     except (CalibrationError, WriteError) as exc:
         raise CommandError(str(exc)) from None
     for index in result["skipped_frames"]:

@@ -498,14 +498,20 @@ class CalibrationWorkflow:
         if camera is not None:
             height, width = camera.sensor_shape
             expected = (width, height)
+        previous = (self.session, self.target)
         if target is not None or folder != self.session:
             self.target = target                      # a saved session names its own target
         self.session = folder
         self._set_state(CalibrationState.FITTING)
         self._say(f"fitting rays and sheets from {folder} …")
+        def failed(exc: BaseException) -> None:
+            if folder != previous[0]:       # a refused session does not become the wizard's
+                self.session, self.target = previous
+            self._fit_failed(exc)
+
         self.jobs.submit(lambda: fit_session_folder(folder, self.target, expected),
                          name="Fit scanner calibration", on_done=self._fit_done,
-                         on_error=self._fit_failed, report_errors=False)
+                         on_error=failed, report_errors=False)
 
     def _fit_done(self, result) -> None:
         self.fit, self.report = result

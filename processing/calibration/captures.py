@@ -72,6 +72,10 @@ def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
     return None
 
 
+class DamagedCaptures(CalibrationError):
+    """A capture frame of the session is missing from its store or damaged."""
+
+
 def read_session_captures(reader, *, skip_damaged: bool = False) -> SessionCaptures:
     """Group a session's frames into `OrientationCaptures` (``reader``: a SessionReader).
 
@@ -102,7 +106,7 @@ def read_session_captures(reader, *, skip_damaged: bool = False) -> SessionCaptu
     try:
         captures, used, bit_depth = group_captures(records, reader.read_frame, str(reader.path))
     except FrameError as exc:
-        raise CalibrationError(f"{exc} — fit without it with --skip-damaged") from None
+        raise DamagedCaptures(str(exc)) from None
     full_scale = float(2 ** int(bit_depth) - 1) if bit_depth else None
     target = session_target(reader.attributes)
     params = (reader.attributes.get("plan") or {}).get("params") or {}

@@ -37,8 +37,15 @@ def fit_captures(captures: SessionCaptures, *, target: str | Path | TargetDefini
     metadata: dict = {"source_session": str(source)} if source else {}
     if captures.sheet_count is not None:
         metadata["sheet_count"] = captures.sheet_count      # the sweep the indices t refer to
-    fit = calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
-                            sheet_edge=sheet_edge, baseline=baseline, metadata=metadata or None)
+    try:
+        fit = calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
+                                sheet_edge=sheet_edge, baseline=baseline,
+                                metadata=metadata or None)
+    except CalibrationError as exc:
+        # the fit's reasons speak of images and sheets: say which session they are about
+        if source and source not in str(exc):
+            raise CalibrationError(f"{source}: {exc}") from None
+        raise
     add_laser_directions(fit, captures)
     return fit
 

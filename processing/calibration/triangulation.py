@@ -81,6 +81,10 @@ def real_cubic_roots(c0, c1, c2, c3, *, scale: float = 1.0) -> np.ndarray:
     c0, c1, c2, c3 = (np.asarray(c, dtype=np.float64) for c in (c0, c1, c2, c3))
     size = np.abs(c0) + np.abs(c1) * scale + np.abs(c2) * scale ** 2 + np.abs(c3) * scale ** 3
     size = np.where(size > 0, size, 1.0)
+    # The roots do not change when the polynomial is divided by its size; the arithmetic below
+    # then neither underflows for tiny coefficients nor overflows for large ones.
+    c0, c1, c2, c3 = c0 / size, c1 / size, c2 / size, c3 / size
+    size = np.ones_like(size)
     eps = 1e-12
     cubic = np.abs(c3) * scale ** 3 > eps * size
     quadratic = ~cubic & (np.abs(c2) * scale ** 2 > eps * size)
@@ -104,22 +108,52 @@ def real_cubic_roots(c0, c1, c2, c3, *, scale: float = 1.0) -> np.ndarray:
         for k in range(3):
             value = np.where(one, y1 if k == 0 else np.nan, three[k]) + shift
             roots[k] = np.where(cubic, value, np.nan)
-        # Quadratic (stable form) and linear.
-        a2 = np.where(quadratic, c2, 1.0)
-        disc2 = c1 * c1 - 4 * a2 * c0
-        real2 = quadratic & (disc2 >= 0)
-        sq2 = np.sqrt(np.where(real2, disc2, 0.0))
-        qq = -0.5 * (c1 + np.copysign(sq2, c1))
-        r1 = qq / a2
-        r2 = np.where(qq != 0, c0 / qq, np.nan)
-        roots[0] = np.where(real2, r1, roots[0])
-        roots[1] = np.where(real2, r2, roots[1])
+        # Where one root dominates, the others lose their digits to cancellation against the
+        # shift: keep the largest real root (accurate) and take the other two from the
+        # quadratic left by dividing it out. Dividing out a root is stable backwards (from c0)
+        # when it is the largest root of all, forwards (from c3) when the smallest; with one
+        # real root r and a complex pair of modulus m, |r| ≥ m exactly when |c3 r³| ≥ |c0|.
+        size_k = np.where(np.isfinite(roots), np.abs(roots), -1.0)
+        r = np.take_along_axis(roots, size_k.argmax(axis=0)[None], axis=0)[0]
+        r = _newton_polish(r, c0, c1, c2, c3, scale=np.inf)
+        backward = cubic & (r != 0) & (np.abs(c3 * r ** 3) >= np.abs(c0))
+        r_safe = np.where(backward, r, 1.0)
+        e1_forward = c2 + c3 * r
+        e0 = np.where(backward, -c0 / r_safe, c1 + e1_forward * r)
+        e1 = np.where(backward, (e0 - c1) / r_safe, e1_forward)
+        rest = _stable_quadratic_roots(a3, e1, e0, cubic)
+        roots = np.stack([np.where(cubic, r, np.nan), rest[0], rest[1]])
+        # Quadratic and linear.
+        quadratic_roots = _stable_quadratic_roots(np.where(quadratic, c2, 1.0), c1, c0,
+                                                  quadratic)
+        roots[0] = np.where(quadratic, quadratic_roots[0], roots[0])
+        roots[1] = np.where(quadratic, quadratic_roots[1], roots[1])
         roots[0] = np.where(linear, -c0 / np.where(linear, c1, 1.0), roots[0])
-        for _ in range(2):
-            value = ((c3 * roots + c2) * roots + c1) * roots + c0
-            slope = (3 * c3 * roots + 2 * c2) * roots + c1
-            step = np.where(slope != 0, value / slope, 0.0)
-            roots = roots - np.where(np.abs(step) < scale, step, 0.0)
+        roots = _newton_polish(roots, c0, c1, c2, c3, scale=scale)
+    return roots
+
+
+def _stable_quadratic_roots(a, b, c, where) -> np.ndarray:
+    """Real roots ``(2, N)`` of a s² + b s + c where ``where`` (NaN elsewhere and for complex
+    ones), in the form without cancellation."""
+    disc = b * b - 4 * a * c
+    real = where & (disc >= 0)
+    qq = -0.5 * (b + np.copysign(np.sqrt(np.where(real, disc, 0.0)), b))
+    first = np.where(real, qq / a, np.nan)
+    second = np.where(real & (qq != 0), c / np.where(qq != 0, qq, 1.0), np.nan)
+    return np.stack([first, second])
+
+
+def _newton_polish(roots, c0, c1, c2, c3, *, scale: float) -> np.ndarray:
+    """Two Newton steps on the cubic, each no longer than ``scale`` and kept only where it
+    lowers |p| (near a double root the slope vanishes and a step can jump far from any root)."""
+    for _ in range(2):
+        value = ((c3 * roots + c2) * roots + c1) * roots + c0
+        slope = (3 * c3 * roots + 2 * c2) * roots + c1
+        step = np.where(slope != 0, value / np.where(slope != 0, slope, 1.0), 0.0)
+        polished = roots - np.where(np.abs(step) < scale, step, 0.0)
+        lower = np.abs(((c3 * polished + c2) * polished + c1) * polished + c0) <= np.abs(value)
+        roots = np.where(lower, polished, roots)
     return roots
 
 

@@ -5,7 +5,6 @@ plan), so each fault is exactly the one named; the full virtual-rig run is in th
 test and the measured figures in the README."""
 from __future__ import annotations
 
-import json
 import math
 import subprocess
 import sys

@@ -25,21 +25,11 @@ def run(*args, timeout=240):
     return done
 
 
-@pytest.fixture(scope="module")
-def calibrated(tmp_path_factory):
-    base = tmp_path_factory.mktemp("calib")
-    session, calib = base / "session", base / "calib.npz"
-    done = run("simulate", "calibration", "--target", "dots", "--orientations", "0,180",
-               "--sheets", "12", "--out", session, "--json")
-    assert done.returncode == 0, done.stderr[-2000:]
-    simulated = json.loads(done.stdout)
-    done = run("calibrate", "scanner", session, "--out", calib, "--json")
-    assert done.returncode == 0, done.stderr[-2000:]
-    return base, simulated, json.loads(done.stdout), calib
-
-
-def test_the_default_sheet_range_is_found_by_the_probe_and_meets_the_bars(calibrated):
-    _, simulated, report, _ = calibrated
+def test_the_default_sheet_range_is_found_by_the_probe_and_meets_the_bars(default_calibration):
+    """The defaults: dots target at 0° and 180°, 12 sheets each, 640 × 480 (the same run the
+    end-to-end test scans with: see tests/app/conftest.py)."""
+    calibrated = default_calibration.result()
+    simulated, report = calibrated.simulated, calibrated.report
     probe = simulated["sheet_probe"]
     # the probe saw the sheets on the target at both orientations; the range spans them
     assert all(len(seen) >= 2 for seen in probe["hits"].values())

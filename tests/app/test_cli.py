@@ -5,9 +5,14 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
+import tomli_w
+
+from devices.profile import load_profile
+from resources import VIRTUAL_PROFILE
 
 REPO = Path(__file__).resolve().parents[2]
 BUILT_IN = {
@@ -69,15 +74,22 @@ def test_broken_plugin_is_listed_with_its_error(tmp_path):
     assert "IMPORT ERROR" in text.stdout and "libfoo.so" in text.stdout
 
 
-def test_devices_check_virtual_profile_all_ok():
-    result = ltstudio("devices", "check", "--json")
+def test_devices_check_virtual_profile_all_ok(tmp_path):
+    """The shipped virtual profile with a 160 × 120 camera (the camera's self-test renders a
+    frame: at the shipped 640 × 480 that is most of a minute, and proves nothing more)."""
+    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
+    data["camera"].update(width=160, height=120)
+    profile = tmp_path / "virtual-small.toml"
+    profile.write_text(tomli_w.dumps(data))
+    result = ltstudio("devices", "check", "--profile", str(profile), "--json")
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads(result.stdout)
     assert report["ok"] is True
-    assert set(report["roles"]) == set(BUILT_IN["sim-filter"] + ["camera", "sheet_projector",
-                                                                  "turntable", "light_selector",
-                                                                  "audio_out"])
+    roles = BUILT_IN["sim-filter"] + ["camera", "sheet_projector", "turntable",
+                                      "light_selector", "audio_out"]
+    assert set(report["roles"]) == set(roles) == set(load_profile(VIRTUAL_PROFILE).roles)
     assert all(r["status"] == "ok" for r in report["roles"].values())
+    assert report["roles"]["camera"]["self_test"]["frame_shape"] == [120, 160]
 
 
 @pytest.mark.parametrize("args, message", [

@@ -132,12 +132,13 @@ def recorded(tmp_path_factory) -> Recorded:
 
 
 def refusal(done: subprocess.CompletedProcess) -> str:
-    """The one-line reason of a refused command (exit 2, no traceback)."""
+    """The one-line reason of a refused command (exit 2, nothing else on stderr: no
+    traceback, no dask worker's log of a failed task)."""
     assert done.returncode == 2, (done.returncode, done.stderr[-2000:])
     assert "Traceback" not in done.stderr, done.stderr[-3000:]
-    message = done.stderr.strip().splitlines()[-1]
-    assert message.startswith("ltstudio: error: "), done.stderr[-2000:]
-    return message
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ltstudio: error: "), done.stderr[-2000:]
+    return lines[0]
 
 
 def restored(recorded: Recorded, bad: Path, source: Path, frame: int, name: str) -> Path:
@@ -244,10 +245,10 @@ def test_reconstruct_skips_the_frames_when_asked_and_says_so(recorded, without_t
     distance = np.abs(np.asarray(pv.PolyData(np.asarray(mesh.points))
                                  .compute_implicit_distance(truth)["implicit_distance"]))
     assert np.median(distance) < 3.0, np.median(distance)
-    text = ltstudio("reconstruct", "surface", recorded.bad_scan, "--calibration",
-                    recorded.calibration, "--out", recorded.folder / f"text-{dask}.ply",
-                    "--skip-damaged") if not dask else None
-    if text is not None:
+    if not dask:                         # the text output says so too
+        text = ltstudio("reconstruct", "surface", recorded.bad_scan, "--calibration",
+                        recorded.calibration, "--out", recorded.folder / "text.ply",
+                        "--skip-damaged")
         assert text.returncode == 0
         assert (f"left out 2 missing or damaged frame(s): [{recorded.scan_missing}, "
                 f"{recorded.scan_damaged}]") in text.stdout

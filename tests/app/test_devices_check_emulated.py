@@ -77,5 +77,5 @@ def test_devices_check_names_the_role_that_does_not_answer(tmp_path, emulators):
     report = json.loads(result.stdout)
     wheel = report["roles"]["camera_filter"]
     assert wheel["status"] == "error" and "DeviceTimeout" in wheel["error"]
-    assert emulators["fw102c"].slave_path in wheel["error"] or "tty" in wheel["error"]
+    assert emulators["fw102c"].slave_path in wheel["error"]    # the port, as the profile names it
     assert report["roles"]["turntable"]["status"] == "ok"

@@ -44,7 +44,10 @@ def finish(process: subprocess.Popen, what: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def pipeline(tmp_path_factory):
+def pipeline(tmp_path_factory, default_calibration):
+    """The scans, recorded while the default calibration (shared with the calibration tests,
+    ``simulate calibration --resolution 640x480``) is recorded or after it was, then each
+    reconstructed with that calibration."""
     import pyvista as pv
 
     folder = tmp_path_factory.mktemp("e2e")
@@ -60,19 +63,16 @@ def pipeline(tmp_path_factory):
         return child
 
     try:
-        calibration = run("simulate", "calibration", "--resolution", RESOLUTION,
-                          "--out", folder / "cal", "--json")
         scans = {name: run("simulate", "scan", *scene, "--size-mm", SIZE_MM, "--frames", 256,
                            "--orientations", ORIENTATIONS, "--resolution", RESOLUTION,
                            "--out", folder / name, "--json")
                  for name, scene in SCENES_RUN.items()}
-        finish(calibration, "simulate calibration")
-        fit = finish(run("calibrate", "scanner", folder / "cal", "--out", folder / "cal.npz",
-                         "--json"), "calibrate scanner")
+        calibration = default_calibration.result()
+        fit = calibration.report
         for name, process in scans.items():
             finish(process, f"simulate scan {name}")
         meshes = {name: run("reconstruct", "surface", folder / name, "--calibration",
-                            folder / "cal.npz", "--out", folder / f"{name}.ply", "--json")
+                            calibration.calibration, "--out", folder / f"{name}.ply", "--json")
                   for name in SCENES}
         results = {name: finish(process, f"reconstruct surface {name}")
                    for name, process in meshes.items()}

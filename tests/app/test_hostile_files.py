@@ -29,10 +29,8 @@ import pytest
 import pyvista as pv
 
 from app.cli import main
-from processing.calibration.calibration_file import ScannerCalibration, save_calibration
-from processing.calibration.rays import RayField
-from processing.calibration.sheets import fit_sheet_model
 from resources import VIRTUAL_PROFILE, resource_path
+from tests.calibrations import write_parallel_calibration
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -81,15 +79,8 @@ def _ply_binary_face_flip(data: bytes) -> bytes:
 # --- valid inputs: each loader accepts them (test_valid_inputs_are_accepted) ------------------
 
 def _calibration(path: Path) -> Path:
-    vv, uu = np.mgrid[0:4, 0:6].astype(float)
-    origin = np.stack([-uu, -vv, np.full_like(uu, -50.0)], axis=-1)
-    direction = np.broadcast_to([0.0, 0.0, 1.0], origin.shape).copy()
-    rays = RayField(origin, direction, np.zeros(uu.shape), np.full(uu.shape, 2))
-    rng = np.random.default_rng(0)
-    x, y, t = rng.uniform(-6, 0, 60), rng.uniform(-4, 0, 60), rng.integers(0, 4, 60)
-    sheets = fit_sheet_model(np.column_stack([x, y, 2 * t + 0.1 * x]), t.astype(float))
-    return save_calibration(path, ScannerCalibration(
-        rays, sheets, np.array([[-10.0, -10, -60], [10, 10, 60]])))
+    return write_parallel_calibration(path, 6, 4, sheets=4, samples=60,
+                                      bounds_mm=[[-10.0, -10, -60], [10, 10, 60]])
 
 
 @pytest.fixture(scope="module")
@@ -262,7 +253,7 @@ def _assert_refused(code: int, err: str, bad: Path, marker: Path, out: Path) -> 
     assert len(lines) == 1 and lines[0].startswith("ltstudio: error: "), err
     assert str(bad) in lines[0], f"the message does not name {bad}: {lines[0]}"
     assert not marker.exists(), "the file's code was executed"
-    assert not out.exists() or not any(out.iterdir()), f"left behind: {list(out.iterdir())}"
+    assert out.is_dir() and not any(out.iterdir()), f"left behind: {list(out.iterdir())}"
 
 
 def test_the_payload_would_run_if_unpickled(tmp_path):

@@ -11,29 +11,17 @@ import pytest
 import tifffile
 
 from app.cli import main
-from processing.calibration.calibration_file import ScannerCalibration, save_calibration
-from processing.calibration.rays import RayField
-from processing.calibration.sheets import SheetModel
 from processing.io.session import SessionWriter
 from processing.mesh.export import read_mesh_file
 from processing.rig.shapes import turntable_rotation
 from processing.spacetime.synthetic import iter_frames, true_depth
+from tests.calibrations import write_orthographic_calibration
 
 WIDTH, HEIGHT, FRAMES = 64, 48, 40
 
 
 def write_calibration(path, width=WIDTH, height=HEIGHT, metadata=None):
-    v, u = np.mgrid[0:height, 0:width].astype(float)
-    origin = np.stack([0.1 * u, 0.1 * v, np.zeros_like(u)], axis=-1)
-    direction = np.zeros_like(origin)
-    direction[..., 2] = 1.0
-    rays = RayField(origin, direction, np.zeros((height, width)),
-                    np.full((height, width), 2, np.int64))
-    sheets = SheetModel(np.array([[0, 0]]), np.array([[0.5, 0.0]]), "plane-t1")
-    save_calibration(path, ScannerCalibration(rays, sheets,
-                                              np.array([[-1.0, -1.0, -1.0], [50, 50, 50]]),
-                                              {"target": "synthetic", **(metadata or {})}))
-    return path
+    return write_orthographic_calibration(path, width, height, metadata=metadata)
 
 
 def write_session(path, angles=(0.0,), *, dark=False, profile=None):

@@ -27,7 +27,7 @@ from processing.io.session import LOG_NAME, SessionReader, open_session
 from resources import VIRTUAL_PROFILE
 
 REPO = Path(__file__).resolve().parents[2]
-FRAMES = 200
+FRAMES = 120
 SHEETS_ARGS = ["-p", f"sheets={FRAMES}"]
 POLL_S = 0.002
 START_TIMEOUT_S = 60.0
@@ -57,7 +57,7 @@ def kill_when_logged(command: list[str], log_path: Path, frames: int, stderr_pat
         while logged_frames(log_path) < frames:
             assert child.poll() is None, f"child ended early: {stderr_path.read_text()}"
             assert time.monotonic() < deadline, "child did not reach the kill point in time"
-            time.sleep(POLL_S)
+            time.sleep(POLL_S)      # another process's file: polling is the only way to see it
         os.kill(child.pid, signum)
     finally:
         child.wait(timeout=30)
@@ -133,13 +133,25 @@ def check_completed(session: Path, result: dict) -> None:
     assert info["complete"] and info["steps_done"] == info["total_steps"]
 
 
+def small_profile(folder: Path, width: int, height: int) -> Path:
+    """The virtual profile with a ``width`` × ``height`` sensor (what a kill and a resume
+    must keep intact does not depend on the frame size; the time does)."""
+    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
+    data["camera"].update(width=width, height=height)
+    profile = folder / f"virtual-{width}x{height}.toml"
+    profile.write_text(tomli_w.dumps(data))
+    return profile
+
+
 @pytest.mark.slow
 def test_sigkill_mid_acquisition_then_resume_completes_the_stack(tmp_path):
-    """The virtual profile as shipped (640 × 480): kill once at a seeded random frame."""
-    kill_at = random.Random(20240611).randint(20, 160)
+    """The virtual profile at 320 × 240: kill once at a seeded random frame."""
+    kill_at = random.Random(20240611).randint(20, FRAMES - 40)
     session = tmp_path / "session"
-    frames = kill_when_logged(ltstudio("acquire", "sweep", *SHEETS_ARGS, "--out", str(session)),
-                              session / LOG_NAME, kill_at, tmp_path / "acquire.err")
+    frames = kill_when_logged(
+        ltstudio("acquire", "sweep", *SHEETS_ARGS, "--profile",
+                 str(small_profile(tmp_path, 320, 240)), "--out", str(session)),
+        session / LOG_NAME, kill_at, tmp_path / "acquire.err")
     check_killed_session(session, frames)
     check_completed(session, resume(session))
 
@@ -147,13 +159,10 @@ def test_sigkill_mid_acquisition_then_resume_completes_the_stack(tmp_path):
 @pytest.mark.slow
 def test_sigkill_during_acquisition_and_during_resume(tmp_path):
     """A small sensor (160 × 120), killed twice: in the acquisition and again in the resume."""
-    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
-    data["camera"].update(width=160, height=120)
-    profile = tmp_path / "small.toml"
-    profile.write_text(tomli_w.dumps(data))
+    profile = small_profile(tmp_path, 160, 120)
     rng = random.Random(7)
-    first = rng.randint(20, 80)
-    second = rng.randint(first + 30, 140)  # ≥ 60 frames before the end: room for a slow poll
+    first = rng.randint(15, 35)
+    second = rng.randint(first + 15, FRAMES - 60)  # ≥ 60 frames before the end: a slow poll
     session = tmp_path / "session"
     frames = kill_when_logged(
         ltstudio("acquire", "sweep", *SHEETS_ARGS, "--profile", str(profile),
@@ -169,8 +178,10 @@ def test_sigkill_during_acquisition_and_during_resume(tmp_path):
 @pytest.mark.slow
 def test_sigterm_cancels_cleanly_and_the_session_resumes(tmp_path):
     session = tmp_path / "session"
-    frames = kill_when_logged(ltstudio("acquire", "sweep", *SHEETS_ARGS, "--out", str(session)),
-                              session / LOG_NAME, 30, tmp_path / "acquire.err", signal.SIGTERM)
+    frames = kill_when_logged(
+        ltstudio("acquire", "sweep", *SHEETS_ARGS, "--profile",
+                 str(small_profile(tmp_path, 320, 240)), "--out", str(session)),
+        session / LOG_NAME, 30, tmp_path / "acquire.err", signal.SIGTERM)
     reader = check_logged_frames(session)
     assert reader.frames_written == frames < FRAMES and not reader.complete
     assert not list(session.rglob("*.partial"))  # a cancel finishes the write in progress

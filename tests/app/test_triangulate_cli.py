@@ -6,22 +6,13 @@ import json
 import numpy as np
 
 from app.cli import main
-from processing.calibration.calibration_file import ScannerCalibration, save_calibration
-from processing.calibration.rays import RayField
-from processing.calibration.sheets import fit_sheet_model
+from tests.calibrations import write_parallel_calibration
 
 
 def _parallel_calibration(path):
     """Rays along +z through (x, y) = (−u, −v) mm; planar sheets z = 2 t + 0.1 x."""
-    vv, uu = np.mgrid[0:20, 0:30].astype(float)
-    origin = np.stack([-uu, -vv, np.full_like(uu, -50.0)], axis=-1)
-    direction = np.broadcast_to([0.0, 0.0, 1.0], origin.shape).copy()
-    rays = RayField(origin, direction, np.zeros(uu.shape), np.full(uu.shape, 2))
-    rng = np.random.default_rng(0)
-    x, y, t = rng.uniform(-30, 0, 300), rng.uniform(-20, 0, 300), rng.integers(0, 5, 300)
-    sheets = fit_sheet_model(np.column_stack([x, y, 2 * t + 0.1 * x]), t.astype(float))
-    save_calibration(path, ScannerCalibration(rays, sheets,
-                                              np.array([[-40.0, -30, -60], [10, 10, 60]])))
+    write_parallel_calibration(path, 30, 20, sheets=5, samples=300,
+                               bounds_mm=[[-40.0, -30, -60], [10, 10, 60]])
 
 
 def test_triangulate_csv_and_json(tmp_path, capsys):

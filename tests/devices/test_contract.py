@@ -31,6 +31,7 @@ from devices.errors import DeviceCancelled, DeviceError, DeviceNotConnected
 from devices.protocols import KIND_PROTOCOLS, Device, Frame, FrameMetadata
 from devices.registry import PluginInfo, discover
 from devices.sim.scene import reset_scenes
+from tests.waiting import wait_until
 
 PLUGINS: dict[str, PluginInfo] = discover(refresh=True)
 WAIT_S = 15.0
@@ -126,6 +127,8 @@ CONNECTIONS: dict[str, Callable[[Path], Connection]] = {
     "sounddevice-audio": sounddevice_connection,
     "sim-spot-camera": lambda tmp: Connection("sim://contract", {"width": 64, "height": 48,
                                                                  "exposure_s": 0.05}),
+    "sim-gonio-camera": lambda tmp: Connection("sim://contract", {"width": 64, "height": 48,
+                                                                  "material": "spectralon"}),
 }
 
 MISSING_PORT = "/dev/ttyLTS-contract-missing"
@@ -144,6 +147,7 @@ UNREACHABLE: dict[str, Callable[[Path], tuple[str, dict[str, Any]]]] = {
     "replay-camera": lambda tmp: (str(tmp / "no-such-session"), {}),
     "sounddevice-audio": lambda tmp: ("no-such-sound-card-LTS", {}),
     "sim-spot-camera": lambda tmp: ("nosim://rig", {}),
+    "sim-gonio-camera": lambda tmp: ("nosim://rig", {}),
 }
 
 
@@ -323,9 +327,9 @@ def camera_contract(camera: Any, connection: Connection) -> None:
     camera.start_stream(on_frame)
     try:
         assert camera.streaming
-        for _ in range(2):
+        for count in (1, 2):            # one at a time: a RAW folder's files are frames in order
             connection.feed()
-            time.sleep(0.05)
+            wait_until(lambda: len(frames) >= count, WAIT_S, what=f"streamed frame {count}")
         assert two.wait(WAIT_S), f"stream delivered {len(frames)} frames"
     finally:
         camera.stop_stream()
@@ -360,7 +364,7 @@ def turntable_contract(turntable: Any, connection: Connection) -> None:
 
     far = target + 4 * math.pi
     status = turntable.move_to(far)
-    time.sleep(0.05)
+    wait_until(lambda: turntable.angle_rad > target + 1e-3, WAIT_S, what="the table turning")
     status.cancel()
     assert status.done and not status.success
     with pytest.raises(DeviceCancelled):
@@ -381,9 +385,10 @@ def tunable_filter_contract(tunable: Any, connection: Connection) -> None:
     status.wait(timeout=WAIT_S)
     assert status.success
     assert tunable.wavelength_nm == pytest.approx(target)
-    with pytest.raises((ValueError, DeviceError)):
+    # a wavelength outside the range is the caller's error, refused before the device moves
+    with pytest.raises(ValueError):
         tunable.set_wavelength(high + 50.0)
-    with pytest.raises((ValueError, DeviceError)):
+    with pytest.raises(ValueError):
         tunable.set_wavelength(low - 50.0)
     assert tunable.wavelength_nm == pytest.approx(target)
 
@@ -419,7 +424,7 @@ def audio_out_contract(audio: Any, connection: Connection) -> None:
     assert not audio.running
     assert shapes == {((128, audio.channels), np.dtype(np.float32))}
     after_stop = len(calls)
-    time.sleep(0.05)
+    time.sleep(0.05)                    # time passes after stop: no render call may come
     assert len(calls) == after_stop
     assert isinstance(audio.underflows, int)
 

@@ -154,3 +154,28 @@ def test_an_interrupted_capture_resumes_and_the_calibration_validates_on_the_sph
     assert "radius" in tab.validation_page.label.text()
     validation = open_session(report["session"])
     assert validation.path.name.startswith("validation-")      # in the sessions folder
+
+
+def test_a_calibration_accepted_in_the_wizard_is_the_space_time_viewers(qtbot, rig_studio,
+                                                                        tmp_path):
+    """One owner of the current calibration: the wizard's accepted file reaches the viewer
+    (which used to say "no calibration chosen"), and the viewer triangulates with it."""
+    from widgets.spacetime.tab import SpaceTimeTab
+
+    tab = calibration_tab(rig_studio)
+    viewer = rig_studio.findChild(SpaceTimeTab)
+    assert "no calibration" in viewer.session_box.calibration_label.text()
+    tab.target_page.target_combo.setCurrentText("dots")
+    tab.target_page.sheets_spin.setValue(8)
+    tab.mount_target()
+    qtbot.waitUntil(lambda: tab.live_grid_running, timeout=10000)
+    with qtbot.waitSignal(tab.fit_done, timeout=180000):
+        tab.capture_page.capture_button.click()
+    out = tmp_path / "shared.npz"
+    tab.results_page.path_edit.setText(str(out))
+    with qtbot.waitSignal(tab.calibration_saved, timeout=20000):
+        tab.results_page.accept_button.click()
+    qtbot.waitUntil(lambda: "shared.npz" in viewer.session_box.calibration_label.text(),
+                    timeout=10000)
+    assert viewer.model.studio.calibration.path == out
+    assert viewer.model.calibration_usable()          # no stack yet: nothing to mismatch

@@ -5,11 +5,19 @@ import math
 import threading
 import time
 
+import pytest
 from PySide6.QtCore import Qt
 
 from devices.plans.library import dry_run, make_plan
 from processing.io.session import SessionWriter, open_session
 from widgets.common.plan_task import submit_plan
+
+
+@pytest.fixture
+def studio(make_studio, small_rig_profile):
+    """A studio on the virtual rig at 160 × 120: what a plan task does does not depend on the
+    frame size (the shipped 640 × 480 only makes each first frame slower)."""
+    return make_studio(profile=small_rig_profile(160, 120))
 
 
 def _writer(path, steps):
@@ -79,9 +87,14 @@ def test_cable_pulled_mid_move_marks_device_and_keeps_frames(qtbot, studio, tmp_
     qtbot.waitUntil(lambda: item.text(1) == "error", timeout=5000)
     assert "DeviceDisconnected" in item.toolTip(1)
     panel = studio.notification_panel
-    qtbot.waitUntil(lambda: any("DeviceDisconnected" in panel.list.topLevelItem(i).text(2)
-                                or "cable" in panel.list.topLevelItem(i).text(2)
-                                for i in range(panel.list.topLevelItemCount())), timeout=5000)
+
+    def reported() -> bool:        # the task, its error type and what happened, as an error
+        rows = [panel.list.topLevelItem(i) for i in range(panel.list.topLevelItemCount())]
+        return any(row.text(1) == "error" and row.text(2).startswith(
+            "two-angle sweep failed: DeviceDisconnected: sim-turntable: cable pulled")
+            for row in rows)
+
+    qtbot.waitUntil(reported, timeout=5000)
     reader = open_session(tmp_path / "s")
     assert reader.frames_written == 20 and reader.verify().ok
     assert context.devices.manager.device("sheet_projector").laser_on is False

@@ -11,13 +11,11 @@ import pytest
 import tomli_w
 
 from devices.workflows.spacetime import LiveView, SpaceTimeState
-from processing.calibration.calibration_file import ScannerCalibration, save_calibration
-from processing.calibration.rays import RayField
-from processing.calibration.sheets import SheetModel
 from processing.io.session import SessionWriter, open_session
 from processing.spacetime import detect_surface
 from processing.spacetime.synthetic import iter_frames, true_depth
 from resources import VIRTUAL_PROFILE
+from tests.calibrations import write_orthographic_calibration
 
 WIDTH, HEIGHT, FRAMES = 64, 48, 40
 
@@ -45,18 +43,7 @@ def errors(tab) -> list[str]:
 
 
 def write_calibration(path, width=WIDTH, height=HEIGHT):
-    """Orthographic rays from (0.1 u, 0.1 v, 0) along +z, planar sheets z = 0.5 t mm."""
-    v, u = np.mgrid[0:height, 0:width].astype(float)
-    origin = np.stack([0.1 * u, 0.1 * v, np.zeros_like(u)], axis=-1)
-    direction = np.zeros_like(origin)
-    direction[..., 2] = 1.0
-    rays = RayField(origin, direction, np.zeros((height, width)),
-                    np.full((height, width), 2, np.int64))
-    sheets = SheetModel(np.array([[0, 0]]), np.array([[0.5, 0.0]]), "plane-t1")
-    save_calibration(path, ScannerCalibration(rays, sheets,
-                                              np.array([[-1.0, -1.0, -1.0], [50, 50, 50]]),
-                                              {"target": "synthetic"}))
-    return str(path)
+    return str(write_orthographic_calibration(path, width, height))
 
 
 def write_session(path, *, dark=False, frames=FRAMES):

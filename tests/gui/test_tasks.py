@@ -64,7 +64,7 @@ def test_cancel_stops_a_generator_at_its_next_yield_and_runs_its_finally(qtbot, 
         try:
             while True:
                 steps.append(1)
-                time.sleep(0.01)
+                time.sleep(0.01)                # a step of work
                 yield TaskProgress(None, "working")
         finally:
             cleaned.set()
@@ -76,7 +76,7 @@ def test_cancel_stops_a_generator_at_its_next_yield_and_runs_its_finally(qtbot, 
     assert cleaned.is_set()
     assert task.state == "cancelled"
     count = len(steps)
-    time.sleep(0.05)
+    time.sleep(0.05)                            # time passes: a cancelled task does no more steps
     assert len(steps) == count
 
 
@@ -87,7 +87,7 @@ def test_plain_function_with_control_sees_cancel(qtbot, tasks):
         started.set()
         while True:
             control.raise_if_cancelled()
-            time.sleep(0.005)
+            time.sleep(0.005)                   # a step of work
 
     task = tasks.submit(work, with_control=True)
     assert started.wait(5)
@@ -152,7 +152,7 @@ def test_tasks_run_on_a_bounded_pool(qtbot):
 
     blocked = [manager.submit(work) for _ in range(3)]
     qtbot.waitUntil(lambda: len(names) == 2, timeout=5000)
-    time.sleep(0.05)
+    time.sleep(0.05)                            # time passes: no third task may start meanwhile
     assert len(names) == 2, "a third worker started although the pool holds two"
     gate.set()
     qtbot.waitUntil(lambda: all(t.state == "done" for t in blocked), timeout=5000)
@@ -164,11 +164,11 @@ def test_any_cancellation_exception_ends_a_cancelled_task_as_cancelled(qtbot, ta
     """Cancellation is recognised by the Cancelled base class (devices, tasks, plans)."""
     from devices.errors import DeviceCancelled
 
-    started = threading.Event()
+    started, cancel_requested = threading.Event(), threading.Event()
 
     def work():
         started.set()
-        time.sleep(0.05)
+        assert cancel_requested.wait(5)         # the device sees the cancel, then raises
         raise DeviceCancelled("move cancelled", port="sim://rig")
 
     task = tasks.submit(work, start=False)
@@ -176,6 +176,7 @@ def test_any_cancellation_exception_ends_a_cancelled_task_as_cancelled(qtbot, ta
         task.start()
         assert started.wait(5)
         task.cancel()
+        cancel_requested.set()
     assert task.state == "cancelled"
 
     def raises_task_cancelled():

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import pyqtgraph as pg
-from PySide6.QtCore import QPoint, QRect, Qt
+from PySide6.QtCore import QModelIndex, QRect, Qt
 from PySide6.QtWidgets import (QAbstractButton, QAbstractItemView, QAbstractScrollArea,
                                QAbstractSlider, QAbstractSpinBox, QComboBox, QGraphicsView,
                                QGroupBox, QLabel, QLineEdit, QTabBar, QWidget)
@@ -21,6 +21,7 @@ from PySide6.QtWidgets import (QAbstractButton, QAbstractItemView, QAbstractScro
 CONTROLS = (QAbstractButton, QLineEdit, QAbstractSpinBox, QComboBox, QAbstractSlider, QLabel,
             QTabBar, QGraphicsView, QAbstractItemView)
 TOLERANCE_PX = 1
+ELLIPSIS = "…"
 FAR = 10 ** 7
 
 
@@ -55,15 +56,19 @@ def window_rect(widget: QWidget, window: QWidget, rect: QRect | None = None) -> 
 def visible_part(widget: QWidget, window: QWidget, scrolling: set[int],
                  rect: QRect | None = None) -> QRect:
     """What of ``rect`` (default: the whole widget) the user sees, in window coordinates: the
-    rectangle clipped by every parent (a scroll area's viewport only sideways when the area is
-    one of ``scrolling``) and by the window."""
+    rectangle clipped by every parent and by the window. Inside one of the ``scrolling`` areas
+    only sideways: above or below its viewport the user scrolls to it (the area itself is
+    checked on its own)."""
     visible = window_rect(widget, window, rect)
+    sideways_only = False
     child, parent = widget, widget.parentWidget()
     while parent is not None and child is not window:
         clip = window_rect(parent, window)
         area = parent.parentWidget()
         if isinstance(area, QAbstractScrollArea) and parent is area.viewport() \
                 and id(area) in scrolling:
+            sideways_only = True
+        if sideways_only:
             clip = QRect(clip.left(), -FAR, clip.width(), 2 * FAR)
         visible = visible.intersected(clip)
         child, parent = parent, parent.parentWidget()
@@ -79,9 +84,16 @@ def _too_small(widget: QWidget) -> str | None:
     """Why the widget is smaller than its text needs, if it is."""
     size = widget.size()
     if isinstance(widget, QLabel):
-        if not widget.text().strip() or widget.pixmap() is not None and not widget.pixmap().isNull():
+        pixmap = widget.pixmap()
+        if not widget.text().strip() or pixmap is not None and not pixmap.isNull():
             return None
         contents = widget.contentsRect()
+        if ELLIPSIS in widget.text() and widget.toolTip():
+            # elided on purpose, the whole text in its tooltip: what it shows must fit
+            needed = widget.fontMetrics().horizontalAdvance(widget.text())
+            if needed > contents.width() + TOLERANCE_PX:
+                return f"its elided text needs {needed} px, it has {contents.width()}"
+            return None
         if widget.wordWrap():
             needed = widget.heightForWidth(widget.width())
             if needed > size.height() + TOLERANCE_PX:
@@ -138,7 +150,6 @@ def _item_view_problems(view: QAbstractItemView, elided_columns: set[tuple[int, 
             if hasattr(view, "isExpanded") and view.isExpanded(first):
                 yield from walk(first)
 
-    from PySide6.QtCore import QModelIndex
     for index in walk(QModelIndex()):
         if (id(view), index.column()) in elided_columns:
             continue
@@ -154,12 +165,15 @@ def _item_view_problems(view: QAbstractItemView, elided_columns: set[tuple[int, 
         if model.data(index, Qt.DecorationRole) is not None:
             needed += view.iconSize().width() + 4
         where = f"cell {str(text)[:40]!r} of {describe(view)}"
+        shown = rect.intersected(QRect(viewport.left(), rect.top(), viewport.width(),
+                                       rect.height()))
         if rect.width() < needed:
             problems.append(f"{where}: its column is {rect.width()} px, the text needs "
                             f"{needed}")
-        elif rect.right() > viewport.right() + TOLERANCE_PX or rect.left() < viewport.left():
+        elif shown.width() < needed - TOLERANCE_PX:
             problems.append(f"{where}: lies outside the view's {viewport.width()} px width "
-                            f"(at {rect.left()} … {rect.right()})")
+                            f"(the cell at {rect.left()} … {rect.right()} shows "
+                            f"{max(shown.width(), 0)} of the {needed} px its text needs)")
     return problems
 
 
@@ -175,7 +189,7 @@ def _graphics_name(item, view: QGraphicsView) -> str:
         return f"label {item.text!r} in {where}"
     if isinstance(item, pg.PlotItem) and item.titleLabel.text:
         return f"plot {item.titleLabel.text!r} of {where}"
-    return f"a {type(item).__name__} in {where}"
+    return f"{type(item).__name__} in {where}"
 
 
 def _plot_problems(view: QGraphicsView) -> list[str]:
@@ -200,7 +214,8 @@ def _plot_problems(view: QGraphicsView) -> list[str]:
             continue
         name = _graphics_name(item, view)
         if not viewport.contains(rect):
-            what = {pg.ViewBox: "the data area", pg.AxisItem: f"the {getattr(item, 'orientation', '')} axis"
+            what = {pg.ViewBox: "the data area",
+                    pg.AxisItem: f"the {getattr(item, 'orientation', '')} axis"
                     }.get(type(item), "")
             problems.append(f"{(what + ' of ') if what else ''}{name} is cut off (at "
                             f"{rect.left()}, {rect.top()} size {rect.width()}×{rect.height()} "
@@ -213,10 +228,11 @@ def _plot_problems(view: QGraphicsView) -> list[str]:
             if owner is not None and item.orientation in ("bottom", "top") and \
                     label.width() > shown(owner).width() + TOLERANCE_PX:
                 problems.append(f"the {item.orientation} axis label "
-                                f"{item.label.toPlainText()!r} of {name} is {label.width()} px "
-                                f"wide, its plot {shown(owner).width()} px")
-        if isinstance(item, pg.PlotItem) and (shown(item.vb).width() < 40
-                                              or shown(item.vb).height() < 40):
+                                f"{item.label.toPlainText()!r} of {_graphics_name(owner, view)} "
+                                f"is {label.width()} px wide, its plot {shown(owner).width()} "
+                                "px (it runs into its neighbours)")
+        if isinstance(item, pg.PlotItem) and not isinstance(item, pg.ColorBarItem) and (
+                shown(item.vb).width() < 40 or shown(item.vb).height() < 40):
             problems.append(f"{name} has no room: its data area is {shown(item.vb).width()}×"
                             f"{shown(item.vb).height()} px")
     return problems
@@ -233,7 +249,8 @@ def hidden_controls(window: QWidget, *, scrolling: Iterable[QAbstractScrollArea]
     elided_columns = {(id(view), column) for view, column in elided}
     problems = []
     for widget in [window, *window.findChildren(QWidget)]:
-        if not isinstance(widget, CONTROLS) or not widget.isVisible():
+        if not (isinstance(widget, CONTROLS) or id(widget) in scrolling_ids) \
+                or not widget.isVisible():
             continue
         if isinstance(widget, QLabel) and not widget.text().strip():
             continue

@@ -170,6 +170,8 @@ class CalibrationTab(WorkflowTab):
     def _show_state(self, state: CalibrationState) -> None:
         model, capture = self.model, self.capture_page
         page = PAGES[state]
+        if state is CalibrationState.FITTING and self.stack.currentIndex() == 0:
+            page = 0        # a saved session re-fitted from the target page: stay until done
         if state in (CalibrationState.SETUP, CalibrationState.RESULTS) and \
                 self.stack.currentIndex() == 3 and model.validation is not None:
             page = 3                          # stay on the validation figures

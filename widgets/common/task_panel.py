@@ -1,12 +1,51 @@
-"""Running and recent background tasks, each with a progress bar and a cancel button."""
+"""Running and recent background tasks, each with a progress bar and a cancel button.
+
+A task's name and message are elided in the middle to the row's width (the whole text is the
+label's tooltip): a long session folder in a name never widens the rows beyond the panel,
+which would push their Cancel buttons out of view.
+"""
 from __future__ import annotations
 
+from PySide6.QtCore import QSize, Qt
 from PySide6.QtWidgets import (QFrame, QHBoxLayout, QLabel, QProgressBar, QPushButton,
-                               QScrollArea, QVBoxLayout, QWidget)
+                               QScrollArea, QSizePolicy, QVBoxLayout, QWidget)
 
 from widgets.common.tasks import Task, TaskManager
 
 STATE_TEXT = {"done": "done", "failed": "failed", "cancelled": "cancelled"}
+
+
+class ElidedLabel(QLabel):
+    """One line of text elided in the middle to the label's width; the whole text is its
+    tooltip and `full_text`. Its width comes from the layout, never from the text."""
+
+    def __init__(self, text: str = "", parent: QWidget | None = None):
+        super().__init__(parent)
+        self._full = ""
+        self.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+        self.setText(text)
+
+    def setText(self, text: str) -> None:  # noqa: N802 (Qt)
+        self._full = text
+        self.setToolTip(text)
+        self._elide()
+
+    def full_text(self) -> str:
+        return self._full
+
+    def minimumSizeHint(self) -> QSize:  # noqa: N802 (Qt)
+        return QSize(self.fontMetrics().horizontalAdvance("m…m"),
+                     super().minimumSizeHint().height())
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 (Qt)
+        super().resizeEvent(event)
+        self._elide()
+
+    def _elide(self) -> None:
+        shown = self.fontMetrics().elidedText(self._full, Qt.ElideMiddle,
+                                              max(self.contentsRect().width(), 1))
+        if shown != super().text():
+            super().setText(shown)
 
 
 class TaskRow(QFrame):
@@ -14,13 +53,12 @@ class TaskRow(QFrame):
         super().__init__(parent)
         self.task = task
         self.setFrameShape(QFrame.StyledPanel)
-        self.name = QLabel(task.name)
-        self.name.setToolTip(task.name)
+        self.name = ElidedLabel(task.name)
         self.bar = QProgressBar()
         self.bar.setRange(0, 0)                # busy until the first progress report
         self.bar.setTextVisible(True)
         self.bar.setFixedHeight(16)
-        self.message = QLabel("")
+        self.message = ElidedLabel("")
         self.message.setStyleSheet("color: #555;")
         self.cancel_button = QPushButton("Cancel")
         self.cancel_button.setEnabled(task.cancellable)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtWidgets import QTabWidget, QVBoxLayout, QWidget
 
 from processing.waves.preview import Preview
 
@@ -16,13 +16,14 @@ CURVES = (("arcsine (1 term)", "#1f77b4", Qt.SolidLine),
           ("n-fold convolution", "#2ca02c", Qt.SolidLine),
           ("Gaussian", "#d62728", Qt.DashLine),
           ("Ward lobe", "#9467bd", Qt.DotLine))
-# two lines each: the three images share a narrow column at the default window size
 IMAGE_TITLES = ("Predicted highlight<br>(Gaussian)", "Laser trajectory<br>(time average)",
                 "Checkerboard seen<br>in it")
 
 
 class WavePreviews(QWidget):
-    """Two PDF plots above three images; `show_preview` replaces what they show."""
+    """Three pages — the two PDF plots one above the other, the highlight beside the laser
+    trajectory, the checkerboard — so each keeps its legend and axes whole in the narrow
+    column the controls leave at 1280 × 800; `show_preview` replaces what they show."""
 
     def __init__(self, parent: QWidget | None = None):
         super().__init__(parent)
@@ -31,7 +32,7 @@ class WavePreviews(QWidget):
         pdfs.setBackground("w")
         self.pdf_plots, self.pdf_curves = [], []
         for col, axis in enumerate("xy"):
-            plot = pdfs.addPlot(row=0, col=col, title=f"PDF of δ_{axis}")
+            plot = pdfs.addPlot(row=col, col=0, title=f"PDF of δ_{axis}")
             plot.addLegend(offset=(5, 5), labelTextSize="7pt")
             plot.setLabel("bottom", f"reflection angle δ_{axis}", units="rad")
             curves = {"histogram": pg.PlotDataItem(
@@ -42,11 +43,12 @@ class WavePreviews(QWidget):
                 curves[name] = plot.plot(pen=pg.mkPen(colour, width=2, style=style), name=name)
             self.pdf_plots.append(plot)
             self.pdf_curves.append(curves)
-        images = pg.GraphicsLayoutWidget()
-        images.setBackground("w")
+        highlight, checker = pg.GraphicsLayoutWidget(), pg.GraphicsLayoutWidget()
         self.highlight_items: list[pg.ImageItem] = []
         for col, title in enumerate(IMAGE_TITLES):
-            view = images.addViewBox(row=0, col=col, lockAspect=True)
+            images = highlight if col < 2 else checker
+            images.setBackground("w")
+            view = images.addViewBox(row=0, col=col if col < 2 else 0, lockAspect=True)
             item = pg.ImageItem(axisOrder="row-major")
             if col < 2:
                 item.setColorMap(pg.colormap.get("inferno"))
@@ -54,13 +56,16 @@ class WavePreviews(QWidget):
             else:
                 self.checker_item = item
             view.addItem(item)
-            label = images.addLabel(title, row=1, col=col, size="8pt")
+            label = images.addLabel(title, row=1, col=col if col < 2 else 0, size="8pt")
             if col == 2:
                 self.checker_label = label
+        self.pages = QTabWidget()
+        self.pages.addTab(pdfs, "PDFs")
+        self.pages.addTab(highlight, "Highlight")
+        self.pages.addTab(checker, "Checkerboard")
         column = QVBoxLayout(self)
         column.setContentsMargins(0, 0, 0, 0)
-        column.addWidget(pdfs, 1)
-        column.addWidget(images, 1)
+        column.addWidget(self.pages, 1)
 
     def show_preview(self, preview: Preview) -> None:
         for curves, axis in zip(self.pdf_curves, (preview.x, preview.y)):

@@ -223,11 +223,12 @@ class WavesTab(WorkflowTab):
         self.char_button = QPushButton("Characterise")
         self.char_button.clicked.connect(self._characterise_clicked)
         self.char_label = wrapped_label("characterisation")
+        self.char_button.setMinimumWidth(self.char_button.sizeHint().width())
         grid.addWidget(self.char_start, 0, 0)
         grid.addWidget(self.char_stop, 0, 1)
-        grid.addWidget(self.char_channel, 0, 2)
-        grid.addWidget(self.char_button, 1, 0)
-        grid.addWidget(self.char_label, 1, 1, 1, 2)
+        grid.addWidget(self.char_channel, 1, 0)
+        grid.addWidget(self.char_button, 1, 1)
+        grid.addWidget(self.char_label, 2, 0, 1, 2)
         return box
 
     # -- the model's state on screen -----------------------------------------------------------

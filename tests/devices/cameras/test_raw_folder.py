@@ -127,7 +127,7 @@ def test_a_file_still_being_written_is_taken_only_when_complete(camera, folder):
         for start in range(0, len(data), 512):           # writes far faster than the polls
             out.write(data[start:start + 512])
             out.flush()
-            time.sleep(POLL_S / 8)
+            time.sleep(POLL_S / 8)                   # a slow writer: polls see partial files
     frame = camera.snap(timeout_s=5.0)
     np.testing.assert_array_equal(frame.image, expected_half_size(planes))
 
@@ -144,15 +144,19 @@ def test_a_corrupt_file_names_the_file_and_librarys_reason(camera, folder):
 
 
 def test_stream_reports_a_corrupt_file_and_goes_on_with_the_next(camera, folder):
-    frames, errors, got_frame = [], [], threading.Event()
+    frames, errors, got_frame, got_error = [], [], threading.Event(), threading.Event()
 
     def on_frame(frame):
         frames.append(frame)
         got_frame.set()
 
-    camera.start_stream(on_frame, on_error=errors.append)
+    def on_error(error):
+        errors.append(error)
+        got_error.set()
+
+    camera.start_stream(on_frame, on_error=on_error)
     (folder / "IMG_0001.dng").write_bytes(b"II*\x00" + b"\x00" * 300)
-    time.sleep(5 * POLL_S)
+    assert got_error.wait(5.0), "the corrupt file was not reported"
     write_bayer_dng(folder / "IMG_0002.dng", bayer_planes(24, 24))
     assert got_frame.wait(5.0)
     camera.stop_stream()

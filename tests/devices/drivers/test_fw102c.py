@@ -9,8 +9,7 @@ from hypothesis import strategies as st
 
 from devices.drivers.fw102c import FW102CWheel, parse_fw102c_reply
 from devices.drivers.port import ReplyBuffer
-from devices.errors import (DeviceCancelled, DeviceDisconnected, DeviceProtocolError,
-                            DeviceTimeout)
+from devices.errors import DeviceCancelled, DeviceProtocolError, DeviceTimeout
 from devices.protocols import TunableFilter
 from devices.sim.emulators import FW102CFirmware
 
@@ -24,12 +23,9 @@ def wheel_emulator(serve):
 
 
 @pytest.fixture
-def wheel(wheel_emulator, closing):
-    device = closing(FW102CWheel(wheel_emulator.port_path, filters_nm=FILTERS, timeout_s=0.3,
-                                 move_timeout_s=1.0))
-    device.connect()
-    wheel_emulator.firmware.clear_transcript()
-    return device
+def wheel(wheel_emulator, connected):
+    return connected(FW102CWheel(wheel_emulator.port_path, filters_nm=FILTERS, timeout_s=0.3,
+                                 move_timeout_s=1.0), wheel_emulator)
 
 
 def test_connect_identifies_and_reads_the_wheel(wheel_emulator, closing):
@@ -45,10 +41,11 @@ def test_connect_identifies_and_reads_the_wheel(wheel_emulator, closing):
 
 
 def test_set_position_answers_on_arrival(wheel, wheel_emulator):
+    start = time.monotonic()
     status = wheel.set_position(4)                 # 3 steps of 60 ms
-    time.sleep(0.05)
     assert not status.done
     status.wait(1.0)
+    assert time.monotonic() - start >= 3 * STEP_S  # the wheel moved all the way first
     assert status.success and wheel.position == 4
     assert wheel_emulator.firmware.commands() == [b"pos=4\r"]
     assert wheel_emulator.firmware.transcript() == [("host", b"pos=4\r"),
@@ -112,13 +109,9 @@ def test_garbled_reply_is_a_protocol_error(wheel, wheel_emulator):
     assert wheel.state()["position"] == 1
 
 
-def test_disconnect_mid_move_then_reconnect(wheel, wheel_emulator):
-    status = wheel.set_position(4)
-    time.sleep(0.02)
-    wheel_emulator.disconnect()
-    with pytest.raises(DeviceDisconnected) as caught:
-        status.wait(1.0)
-    assert caught.value.port == wheel.url and caught.value.command == "pos=4"
+def test_disconnect_mid_move_then_reconnect(wheel, wheel_emulator, pull_cable):
+    error = pull_cable(wheel_emulator, wheel.set_position(4), sent=b"pos=4\r")
+    assert error.port == wheel.url and error.command == "pos=4"
     wheel_emulator.start()
     wheel.close()
     wheel.connect()

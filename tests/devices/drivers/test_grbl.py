@@ -15,6 +15,7 @@ from devices.errors import (DeviceCancelled, DeviceDisconnected, DeviceError,
                             DeviceNotConnected, DeviceProtocolError, DeviceTimeout)
 from devices.protocols import Turntable
 from devices.sim.emulators import GrblFirmware
+from tests.waiting import wait_until
 
 FAST = dict(timeout_s=0.3, speed_deg_per_s=300.0, poll_interval_s=0.01, move_margin_s=0.5,
             startup_timeout_s=0.5)
@@ -26,11 +27,8 @@ def grbl(serve):
 
 
 @pytest.fixture
-def table(grbl, closing):
-    device = closing(GrblTurntable(grbl.port_path, **FAST))
-    device.connect()
-    grbl.firmware.clear_transcript()
-    return device
+def table(grbl, connected):
+    return connected(GrblTurntable(grbl.port_path, **FAST), grbl)
 
 
 def polls_removed(commands: list[bytes]) -> list[bytes]:
@@ -68,7 +66,7 @@ def test_move_ramps_and_finishes_at_target(table, grbl):
     angles = []
     while not status.done:
         angles.append(math.degrees(table.angle_rad))
-        time.sleep(0.01)
+        time.sleep(0.01)                         # sample the angle along the move
     status.wait(0)
     assert status.success
     assert polls_removed(grbl.firmware.commands()) == [b"G1 X60.000 F18000.0\n"]
@@ -97,7 +95,7 @@ def test_wait_timeout_then_completion(table):
 
 def test_cancel_holds_then_resets_and_keeps_position(table, grbl):
     status = table.move_to(math.radians(90.0))
-    time.sleep(0.05)
+    wait_until(lambda: table.angle_rad > 0.0, what="the table starting to turn")
     status.cancel()
     with pytest.raises(DeviceCancelled):
         status.wait(1.0)
@@ -112,7 +110,7 @@ def test_cancel_holds_then_resets_and_keeps_position(table, grbl):
 
 def test_stop_cancels_the_move(table, grbl):
     status = table.move_to(math.radians(90.0))
-    time.sleep(0.03)
+    wait_until(lambda: table.angle_rad > 0.0, what="the table starting to turn")
     table.stop()
     assert status.done and isinstance(status.error, DeviceCancelled)
     assert not grbl.firmware._moves and grbl.firmware.state == "Idle"
@@ -132,7 +130,7 @@ def test_home_status_and_cancel(table, grbl):
     status.wait(1.0)
     assert table.homed and table.angle_rad == 0.0
     status = table.home()
-    time.sleep(0.02)
+    wait_until(lambda: grbl.firmware.state == "Home", what="GRBL starting to home")
     status.cancel()
     with pytest.raises(DeviceCancelled):
         status.wait(1.0)
@@ -151,7 +149,7 @@ def test_error_reply_names_code_meaning_port_and_command(table):
 
 def test_alarm_during_move_then_gcode_locked_out(table, grbl):
     status = table.move_to(math.radians(90.0))
-    time.sleep(0.03)
+    wait_until(lambda: table.angle_rad > 0.0, what="the table starting to turn")
     grbl.firmware.trigger_alarm(1)
     with pytest.raises(DeviceProtocolError, match="alarm 1: hard limit") as caught:
         status.wait(1.0)
@@ -195,13 +193,9 @@ def test_garbled_reply_is_a_protocol_error(table, grbl):
     assert table.send_line("G90") == []
 
 
-def test_disconnect_mid_move_then_reconnect(table, grbl):
-    status = table.move_to(math.radians(90.0))
-    time.sleep(0.03)
-    grbl.disconnect()
-    with pytest.raises(DeviceDisconnected) as caught:
-        status.wait(1.0)
-    error = caught.value
+def test_disconnect_mid_move_then_reconnect(table, grbl, pull_cable):
+    error = pull_cable(grbl, table.move_to(math.radians(90.0)), sent=b"G1 X90.000 F18000.0\n",
+                       polled=b"?")
     assert error.port == table.url and error.command == "?"
     assert "during turntable move to 90.000°" in str(error)
     with pytest.raises(DeviceDisconnected):

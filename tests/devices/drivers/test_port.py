@@ -12,6 +12,7 @@ from devices.drivers.port import (Deadline, ReplyBuffer, SerialPort, decode_asci
 from devices.errors import (DeviceDisconnected, DeviceNotConnected, DeviceProtocolError,
                             DeviceTimeout)
 from devices.sim.emulators import FW102CFirmware, PtyEmulator
+from tests.waiting import is_inside, wait_until
 
 
 @pytest.fixture
@@ -94,7 +95,7 @@ def test_close_wakes_a_waiting_reader(loop_port):
 
     reader = threading.Thread(target=wait_for_reply)
     reader.start()
-    time.sleep(0.05)
+    wait_until(lambda: is_inside(reader, "_await"), what="the reader waiting for its reply")
     started = time.monotonic()
     loop_port.close()
     reader.join(1.0)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from devices.drivers.varispec import (VariSpecFilter, VariSpecVersion, parse_varispec_ready,
                                       parse_varispec_version, parse_varispec_wavelength)
-from devices.errors import DeviceDisconnected, DeviceProtocolError, DeviceTimeout
+from devices.errors import DeviceProtocolError, DeviceTimeout
 from devices.protocols import TunableFilter
 from devices.sim.emulators import VariSpecFirmware
 
@@ -23,12 +23,9 @@ def lctf_emulator(serve):
 
 
 @pytest.fixture
-def lctf(lctf_emulator, closing):
-    device = closing(VariSpecFilter(lctf_emulator.port_path, timeout_s=0.3,
-                                    settle_timeout_s=0.5))
-    device.connect()
-    lctf_emulator.firmware.clear_transcript()
-    return device
+def lctf(lctf_emulator, connected):
+    return connected(VariSpecFilter(lctf_emulator.port_path, timeout_s=0.3,
+                                    settle_timeout_s=0.5), lctf_emulator)
 
 
 def without_busy_polls(commands: list[bytes]) -> list[bytes]:
@@ -106,16 +103,11 @@ def test_garbled_echo_is_a_protocol_error(lctf, lctf_emulator):
     assert lctf.state()["ready"]
 
 
-def test_disconnect_while_settling_then_reconnect(serve, closing):
+def test_disconnect_while_settling_then_reconnect(serve, connected, pull_cable):
     emulator = serve(VariSpecFirmware(settle_time_s=0.5, init_time_s=0.01))
-    lctf = closing(VariSpecFilter(emulator.port_path, timeout_s=0.3))
-    lctf.connect()
-    status = lctf.set_wavelength(450.0)
-    time.sleep(0.05)
-    emulator.disconnect()
-    with pytest.raises(DeviceDisconnected) as caught:
-        status.wait(1.0)
-    assert caught.value.port == lctf.url and caught.value.command == "!"
+    lctf = connected(VariSpecFilter(emulator.port_path, timeout_s=0.3), emulator)
+    error = pull_cable(emulator, lctf.set_wavelength(450.0), sent=b"W 450.000\r", polled=b"!")
+    assert error.port == lctf.url and error.command == "!"
     emulator.start()
     lctf.close()
     lctf.connect()

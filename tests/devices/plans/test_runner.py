@@ -229,7 +229,7 @@ def test_a_move_is_waited_for_until_its_status_finishes():
     runner = PlanRunner(devices)
     thread, result = run_in_thread(runner, [MoveTurntable(1.0), Capture()], on_event=events.append)
     assert devices["turntable"].started.wait(JOIN_S)
-    time.sleep(0.05)  # give a runner that did not wait the chance to run ahead
+    time.sleep(0.05)  # time passes: a runner that did not wait would run ahead meanwhile
     assert not any(isinstance(e, StepFinished) for e in events)
     assert devices["camera"].snaps == 0
     devices["turntable"].pending.set_finished()
@@ -316,8 +316,11 @@ def test_waits_are_real_and_cancel_cuts_them_short():
     start = time.perf_counter()
     assert runner.run([Wait(0.2)]).completed
     assert time.perf_counter() - start >= 0.2
-    thread, result = run_in_thread(runner, [Wait(30.0), Capture()])
-    time.sleep(0.05)
+    waiting = threading.Event()
+    thread, result = run_in_thread(
+        runner, [Wait(30.0), Capture()],
+        on_event=lambda e: waiting.set() if isinstance(e, StepStarted) else None)
+    assert waiting.wait(JOIN_S)                     # the 30 s wait has begun
     start = time.perf_counter()
     runner.cancel()
     thread.join(JOIN_S)

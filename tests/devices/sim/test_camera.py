@@ -123,8 +123,7 @@ def test_the_mounted_object_turns_with_the_turntable():
         scene = get_scene("sim://rig")
         scene.set_light_source("room")
         face_on = cam.snap()
-        scene.start_turntable_move(math.pi / 4, 1e6)
-        time.sleep(0.001)
+        scene.finish_turntable_move(scene.start_turntable_move(math.pi / 4, 1e6))
         diagonal = cam.snap()
     assert diagonal.meta.extra["turntable_angle_rad"] == pytest.approx(math.pi / 4)
     ratio = silhouette_width(diagonal.image) / silhouette_width(face_on.image)
@@ -187,7 +186,7 @@ def test_streaming_delivers_frames_at_the_fps_setting_until_stopped():
         cam.stop_stream()
         assert not cam.streaming
         count = len(frames)
-        time.sleep(0.05)
+        time.sleep(0.05)                              # time passes: no frame may follow
         assert len(frames) == count                   # nothing after stop_stream
     assert elapsed >= 9 / 50 * 0.9                    # not faster than 50 frames/s
     assert [f.meta.frame_index for f in frames] == list(range(count))

@@ -1,8 +1,6 @@
 """Virtual ripple tank: slopes from the drive, spot camera, characterisation without hardware."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -15,6 +13,7 @@ from processing.waves.actuators import load_actuator
 from processing.waves.analysis import excess_kurtosis
 from processing.waves.characterisation import gain_table
 from processing.waves.synthesis import plan_synthesis
+from tests.waiting import wait_until
 
 RATE = 4800
 
@@ -62,7 +61,8 @@ def test_spot_camera_sees_a_still_spot_without_drive_and_a_sweep_with_it():
         engine.fade_in()
         audio.start(engine, blocksize=128)
         try:
-            time.sleep(1.0)
+            # one second of drive (the fade-in, the tank's transient, then the exposure)
+            wait_until(lambda: audio.frames_rendered >= RATE, 10.0, what="1 s of drive")
             swept = camera.snap().image.astype(float) - camera.black_level
         finally:
             audio.stop()

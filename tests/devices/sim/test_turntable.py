@@ -9,6 +9,7 @@ import pytest
 from devices.errors import DeviceCancelled, DeviceDisconnected
 from devices.sim.scene import get_scene
 from devices.sim.turntable import SimTurntable
+from tests.waiting import wait_until
 
 SPEED_DEG_PER_S = 180.0
 
@@ -22,13 +23,26 @@ def turntable():
     device.close()
 
 
+def angle_bounds(start: float, started: float, before: float, after: float,
+                 target: float) -> tuple[float, float]:
+    """The angles a move begun between ``start`` and ``started`` (monotonic clock) can have
+    reached when read between ``before`` and ``after``, at SPEED_DEG_PER_S from 0."""
+    speed = math.radians(SPEED_DEG_PER_S)
+    return (min(speed * (before - started), target) - 1e-9,
+            min(speed * (after - start), target) + 1e-9)
+
+
 def test_a_move_takes_angle_over_speed_and_ends_at_the_target(turntable):
     target = math.radians(36.0)                 # 0.2 s at 180°/s
     start = time.monotonic()
     status = turntable.move_to(target)
+    started = time.monotonic()
     assert not status.done
-    time.sleep(0.1)
-    assert 0.0 < turntable.angle_rad < target
+    time.sleep(0.1)                             # let the table turn part of the way
+    before = time.monotonic()
+    angle = turntable.angle_rad
+    low, high = angle_bounds(start, started, before, time.monotonic(), target)
+    assert low <= angle <= high                 # speed × time, along the way
     status.wait(timeout=2.0)
     elapsed = time.monotonic() - start
     assert status.success
@@ -38,13 +52,19 @@ def test_a_move_takes_angle_over_speed_and_ends_at_the_target(turntable):
 
 
 def test_cancel_stops_at_the_interpolated_angle(turntable):
-    status = turntable.move_to(math.radians(90.0))   # 0.5 s
-    time.sleep(0.1)
+    target = math.radians(90.0)                      # 0.5 s
+    start = time.monotonic()
+    status = turntable.move_to(target)
+    started = time.monotonic()
+    time.sleep(0.1)                                  # let the table turn part of the way
+    before = time.monotonic()
     status.cancel()
+    after = time.monotonic()
     stopped = turntable.angle_rad
     assert isinstance(status.error, DeviceCancelled)
-    assert math.radians(9.0) < stopped < math.radians(60.0)
-    time.sleep(0.05)
+    low, high = angle_bounds(start, started, before, after, target)
+    assert low <= stopped <= high and stopped < target
+    time.sleep(0.05)                                 # time passes: a stopped table stays put
     assert turntable.angle_rad == stopped
     with pytest.raises(DeviceCancelled):
         status.wait(0)
@@ -52,7 +72,7 @@ def test_cancel_stops_at_the_interpolated_angle(turntable):
 
 def test_stop_ends_the_move_in_progress(turntable):
     status = turntable.move_to(math.radians(-90.0))
-    time.sleep(0.05)
+    wait_until(lambda: turntable.angle_rad < 0.0, what="the table turning")
     turntable.stop()
     assert isinstance(status.error, DeviceCancelled)
     assert not turntable.moving
@@ -61,7 +81,7 @@ def test_stop_ends_the_move_in_progress(turntable):
 
 def test_a_new_move_replaces_the_one_in_progress(turntable):
     first = turntable.move_to(math.radians(90.0))
-    time.sleep(0.05)
+    wait_until(lambda: turntable.angle_rad > 0.0, what="the table turning")
     second = turntable.move_to(math.radians(-10.0))
     assert isinstance(first.error, DeviceCancelled)
     second.wait(timeout=2.0)
@@ -100,7 +120,7 @@ def test_fail_after_s_pulls_the_cable_mid_move():
 
 def test_disconnect_fails_the_move_and_reconnecting_recovers(turntable):
     status = turntable.move_to(math.radians(90.0))
-    time.sleep(0.05)
+    wait_until(lambda: turntable.angle_rad > 0.0, what="the table turning")
     turntable.disconnect()
     with pytest.raises(DeviceDisconnected, match="sim://rig"):
         status.wait(timeout=1.0)

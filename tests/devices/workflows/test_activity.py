@@ -13,6 +13,7 @@ from devices.manager import DeviceManager
 from devices.plans.steps import Capture, MoveTurntable
 from devices.profile import load_profile
 from devices.protocols import REPORTS_ACTIVITY
+from devices.sim.scene import reset_scenes
 from devices.workflows import plan_run
 from devices.workflows.jobs import ThreadJobs
 from devices.workflows.plan_run import PlanRun, device_activity, submit_plan_run
@@ -28,9 +29,11 @@ LIVE_ANGLE_DEG = 151.0
 
 @pytest.fixture
 def rig(tmp_path, monkeypatch):
-    """The virtual rig at 160×120 with a fast turntable; plan steps polled every 20 ms (a
-    precomputation at this size may take well under a second on a fast machine)."""
+    """A fresh virtual rig at 160×120 with a fast turntable; plan steps polled every 20 ms (a
+    precomputation at this size may take well under a second on a fast machine). The tests
+    turn the table: the next test gets a new scene, not the turned one."""
     monkeypatch.setattr(plan_run, "ACTIVITY_POLL_S", 0.02)
+    reset_scenes()
     data = tomllib.loads(VIRTUAL_PROFILE.read_text())
     data["camera"].update(width=160, height=120)
     data["turntable"].update(speed_deg_per_s=720.0)
@@ -43,6 +46,7 @@ def rig(tmp_path, monkeypatch):
     jobs.wait_idle(TIMEOUT_S)
     assert jobs.shutdown()
     manager.close_all()
+    reset_scenes()
 
 
 def test_the_virtual_camera_declares_that_it_reports_activity(rig):

@@ -14,13 +14,11 @@ from devices.profile import load_profile, parse_profile
 from devices.workflows.jobs import JobState, ThreadJobs
 from devices.workflows.spacetime import LiveView, SpaceTimeState, SpaceTimeWorkflow
 from devices.workflows.studio import StudioState
-from processing.calibration.calibration_file import ScannerCalibration, save_calibration
-from processing.calibration.rays import RayField
-from processing.calibration.sheets import SheetModel
 from processing.io.session import SessionWriter, open_session
 from processing.spacetime import DetectionParams, detect_surface
 from processing.spacetime.synthetic import iter_frames, true_depth
 from resources import VIRTUAL_PROFILE
+from tests.calibrations import write_orthographic_calibration
 
 WIDTH, HEIGHT, FRAMES = 64, 48, 40
 TIMEOUT_S = 120.0
@@ -96,18 +94,8 @@ def write_session(path, *, sheet_count: int | None = None, frames: int = FRAMES)
 
 
 def write_calibration(path, *, width=WIDTH, height=HEIGHT, sheet_count=None) -> str:
-    """Orthographic rays from (0.1 u, 0.1 v, 0) along +z, planar sheets z = 0.5 t mm."""
-    v, u = np.mgrid[0:height, 0:width].astype(float)
-    origin = np.stack([0.1 * u, 0.1 * v, np.zeros_like(u)], axis=-1)
-    direction = np.zeros_like(origin)
-    direction[..., 2] = 1.0
-    rays = RayField(origin, direction, np.zeros((height, width)),
-                    np.full((height, width), 2, np.int64))
-    sheets = SheetModel(np.array([[0, 0]]), np.array([[0.5, 0.0]]), "plane-t1")
-    metadata = {"target": "synthetic", **({"sheet_count": sheet_count} if sheet_count else {})}
-    bounds = np.array([[-1.0, -1.0, -1.0], [50.0, 50.0, 50.0]])
-    save_calibration(path, ScannerCalibration(rays, sheets, bounds, metadata))
-    return str(path)
+    metadata = {"sheet_count": sheet_count} if sheet_count else None
+    return str(write_orthographic_calibration(path, width, height, metadata=metadata))
 
 
 def open_and_wait(model, jobs, folder) -> None:

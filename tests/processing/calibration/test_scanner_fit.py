@@ -194,7 +194,7 @@ def test_the_sheet_model_is_the_true_sheet_family(curved_sheets):
     assert np.sqrt(np.mean(error ** 2)) < 0.01
 
 
-def test_too_few_sheets_are_refused_and_one_sided_sheets_are_named(curved_sheets):
+def test_too_few_sheets_are_refused_and_one_sided_sheets_are_fitted(curved_sheets):
     captures = [OrientationCaptures(a, np.zeros((2, 2)), dict.fromkeys(SHEETS))
                 for a in (0.0, math.pi)]
     few = [_exact_curves(curved_sheets, a, SHEETS[:MIN_SHEETS - 1]) for a in (0.0, math.pi)]
@@ -203,10 +203,12 @@ def test_too_few_sheets_are_refused_and_one_sided_sheets_are_named(curved_sheets
         fit_sheets(few, captures)
     with pytest.raises(CalibrationError, match="no sheet images"):
         fit_sheets(few, [replace(c, sheets={}) for c in captures])
+    # sheets seen at one orientation only are no problem (the model joins the sheets in t):
+    # the calibration plan spreads each orientation's sheets over its own range
     lopsided = [_exact_curves(curved_sheets, 0.0, SHEETS),
                 _exact_curves(curved_sheets, math.pi, SHEETS[:4])]
-    assert fit_sheets(lopsided, captures).warnings == [
-        "sheet(s) 4, 5 seen at one orientation only"]
+    fit = fit_sheets(lopsided, captures)
+    assert fit.warnings == [] and fit.sheets_used == list(SHEETS)
 
 
 # --- 6. calibration_metadata -------------------------------------------------------------------

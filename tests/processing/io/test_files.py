@@ -45,6 +45,15 @@ def folder(tmp_path_factory):
     return tmp_path_factory.mktemp("files")
 
 
+def assert_refused_by_name(reader, path, content: bytes, reason: str) -> None:
+    """``reader`` refuses ``path`` holding ``content`` with `Refused`, naming the file first
+    and giving ``reason``."""
+    path.write_bytes(content)
+    with pytest.raises(Refused) as refused:
+        reader(path, "test file", Refused)
+    assert str(refused.value).startswith(f"{path}: ") and reason in str(refused.value)
+
+
 def test_npz_arrays_are_read_exactly(folder):
     path = folder / "valid.npz"
     path.write_bytes(VALID_NPZ)
@@ -64,11 +73,7 @@ def test_npz_arrays_are_read_exactly(folder):
     (_npz(x=np.array([1, "a", None], dtype=object)), "field 'x' holds a pickled object array"),
 ])
 def test_bad_npz_files_are_refused_by_name(folder, content, reason):
-    path = folder / "bad.npz"
-    path.write_bytes(content)
-    with pytest.raises(Refused) as refused:
-        read_npz_arrays(path, "test file", Refused)
-    assert str(refused.value).startswith(f"{path}: ") and reason in str(refused.value)
+    assert_refused_by_name(read_npz_arrays, folder / "bad.npz", content, reason)
 
 
 def test_a_lying_npy_header_is_refused_before_numpy_allocates(folder):
@@ -105,11 +110,7 @@ def test_nothing_is_unpickled(folder):
     (b"\x80\x04\x95" + bytes(10), "a Python pickle, not text"),
 ])
 def test_bad_text_files_are_refused_by_name(folder, content, reason):
-    path = folder / "bad.toml"
-    path.write_bytes(content)
-    with pytest.raises(Refused) as refused:
-        read_text_file(path, "test file", Refused)
-    assert str(refused.value).startswith(f"{path}: ") and reason in str(refused.value)
+    assert_refused_by_name(read_text_file, folder / "bad.toml", content, reason)
 
 
 def test_missing_files_folders_and_devices_are_refused(folder):

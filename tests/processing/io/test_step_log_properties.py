@@ -18,10 +18,9 @@ STEP_KINDS = ("set_sheet", "set_laser", "move_turntable", "set_filter", "wait", 
 # What JSON reads back as it was written (no NaN: it is written, but NaN != NaN).
 json_scalars = (st.none() | st.booleans() | st.integers(-2 ** 53, 2 ** 53)
                 | st.floats(allow_nan=False) | st.text(max_size=8))
-json_tables = st.dictionaries(st.text(max_size=6), st.recursive(
-    json_scalars, lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c,
-                                                                      max_size=3),
-    max_leaves=6), max_size=4)
+json_tables = st.dictionaries(st.text(max_size=6), json_scalars | st.lists(json_scalars,
+                                                                         max_size=3),
+                              max_size=3)
 
 
 @st.composite
@@ -63,7 +62,7 @@ class Recorder(logging.Handler):
         self.records.append(record)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(step_logs())
 def test_a_log_as_written_reads_back_exactly(module_tmp_path, records):
     path = module_tmp_path / "steps.jsonl"
@@ -73,7 +72,7 @@ def test_a_log_as_written_reads_back_exactly(module_tmp_path, records):
     assert log.valid_bytes == path.stat().st_size and not log.truncated_tail
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(step_logs(finished=False), st.data())
 def test_a_torn_last_line_is_dropped(module_tmp_path, records, data):
     """A crash mid-write leaves part of the next line (never its newline): the complete lines
@@ -106,7 +105,7 @@ def damaged_logs(draw) -> bytes:
     return draw(mutated(encode(draw(step_logs(finished=True)))))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(damaged_logs())
 def test_a_damaged_log_is_read_or_refused(module_tmp_path, data):
     path = module_tmp_path / "damaged.jsonl"

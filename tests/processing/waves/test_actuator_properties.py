@@ -2,7 +2,6 @@
 `load_actuator` exactly; any document or damaged file is a profile or `ActuatorProfileError`."""
 from __future__ import annotations
 
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

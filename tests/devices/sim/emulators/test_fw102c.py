@@ -13,18 +13,22 @@ def wheel() -> FW102CFirmware:
     return firmware
 
 
-@pytest.mark.parametrize("command, reply", [
-    (b"*idn?\r", b"*idn?\rTHORLABS FW102C/FW212C Filter Wheel version 1.07\r>"),
-    (b"pos?\r", b"pos?\r1\r>"),
-    (b"pcount?\r", b"pcount?\r6\r>"),
-    (b"pos=1\r", b"pos=1\r>"),
-    (b"pos=7\r", b"pos=7\rCommand error CMD_ARG_INVALID\r>"),
-    (b"pos=x\r", b"pos=x\rCommand error CMD_ARG_INVALID\r>"),
-    (b"home=1\r", b"home=1\rCommand error CMD_NOT_DEFINED\r>"),
-    (b"pos?\n\r", b"pos?\n\rCommand error CMD_NOT_DEFINED\r>"),
-])
-def test_replies_echo_value_prompt(wheel, command, reply):
-    assert wheel.exchange(command, 0.0) == reply
+# The wheel echoes each command, then answers (a value line, an error line or nothing), then
+# prompts with ">".
+ANSWERS = {b"*idn?\r": b"THORLABS FW102C/FW212C Filter Wheel version 1.07\r",
+           b"pos?\r": b"1\r", b"pcount?\r": b"6\r", b"pos=1\r": b""}
+ERRORS = {b"pos=7\r": b"CMD_ARG_INVALID", b"pos=x\r": b"CMD_ARG_INVALID",
+          b"home=1\r": b"CMD_NOT_DEFINED", b"pos?\n\r": b"CMD_NOT_DEFINED"}
+
+
+@pytest.mark.parametrize("command, answer", ANSWERS.items())
+def test_replies_echo_value_prompt(wheel, command, answer):
+    assert wheel.exchange(command, 0.0) == command + answer + b">"
+
+
+@pytest.mark.parametrize("command, error", ERRORS.items())
+def test_a_bad_command_is_echoed_with_its_error(wheel, command, error):
+    assert wheel.exchange(command, 0.0) == command + b"Command error " + error + b"\r>"
 
 
 def test_move_prompt_comes_on_arrival_and_input_waits(wheel):
