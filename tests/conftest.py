@@ -48,7 +48,7 @@ def no_leaked_threads():
                   if t not in before and t.is_alive() and _is_ours(t)]
         if not leaked or time.monotonic() > deadline:
             break
-        time.sleep(0.02)
+        leaked[0].join(deadline - time.monotonic())    # a thread ending at teardown: wait
     assert not leaked, f"test leaked threads: {[t.name for t in leaked]}"
 
 

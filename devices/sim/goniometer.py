@@ -54,7 +54,8 @@ CAMERA_FILTER_PART = "camera-filter"
 FULL_WELL_E = 20000.0
 READ_NOISE_E = 3.0
 
-GEOMETRY_SETTINGS = frozenset({"sphere_radius_mm", "camera_distance_mm", "light_distance_mm"})
+GEOMETRY_SETTINGS = frozenset({"sphere_radius_mm", "camera_distance_mm", "light_distance_mm",
+                               "margin"})
 MATERIAL_SETTINGS = frozenset({"material", *ANGULAR_KEYS})
 
 
@@ -66,11 +67,12 @@ class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
     (streaming, default 5); the sample: ``material`` (default ``TEXTYELL``), ``specular``,
     ``roughness``, ``ior``, ``fluorescence_directionality`` (default: the material's); the
     geometry: ``sphere_radius_mm`` (25), ``camera_distance_mm`` (1000), ``light_distance_mm``
-    (1500, or ``"distant"`` for a light at infinity); the signal: ``radiance_scale_e_per_s`` (K, default `RADIANCE_SCALE_E_PER_S`),
-    ``dark_current_e_per_s`` (0.2), ``full_well_e`` (20 000), ``read_noise_e`` (3); and the
-    scene part names of the two filters, ``light_filter`` (``light-filter``) and
-    ``camera_filter`` (``camera-filter``). A filter missing from the scene is no filter: the
-    light or the camera sees the whole spectrum.
+    (1500, or ``"distant"`` for a light at infinity), ``margin`` (0.1: the image's shorter side
+    spans the sphere's silhouette × 1.1); the signal: ``radiance_scale_e_per_s``
+    (K, default `RADIANCE_SCALE_E_PER_S`), ``dark_current_e_per_s`` (0.2), ``full_well_e``
+    (20 000), ``read_noise_e`` (3); and the scene part names of the two filters,
+    ``light_filter`` (``light-filter``) and ``camera_filter`` (``camera-filter``). A filter
+    missing from the scene is no filter: the light or the camera sees the whole spectrum.
     """
 
     plugin_name = "sim-gonio-camera"
@@ -275,7 +277,7 @@ def _setup_from_settings(settings: dict[str, Any]) -> GoniometerSetup:
         width=width, height=height,
         sphere_radius_mm=number("sphere_radius_mm", 25.0),
         camera_distance_mm=number("camera_distance_mm", 1000.0),
-        light_distance_mm=light_mm,
+        light_distance_mm=light_mm, margin=number("margin", 0.1),
         radiance_scale_e_per_s=number("radiance_scale_e_per_s", RADIANCE_SCALE_E_PER_S),
         dark_current_e_per_s=number("dark_current_e_per_s", DARK_CURRENT_E_PER_S),
         sensor=SensorModel(bit_depth=bit_depth, full_well_e=full_well, read_noise_e=read_noise))

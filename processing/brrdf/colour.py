@@ -44,7 +44,7 @@ LED_RANGE_NM = (250.0, 830.0)
 ILLUMINANT_HELP = "D65, A, F11, blackbody:KELVIN (e.g. blackbody:5600) or led:NM (e.g. led:400)"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Illuminant:
     """A light source by name with its relative spectral power distribution.
 
@@ -83,7 +83,10 @@ def illuminant(name: str) -> Illuminant:
     match = re.fullmatch(r"(blackbody|led):\s*([0-9.eE+-]+)\s*(k|nm)?", text, re.IGNORECASE)
     if match is None:
         raise BrrdfError(f"illuminant {text!r}: unknown; expected {ILLUMINANT_HELP}")
-    kind, number = match.group(1).lower(), match.group(2)
+    kind, number, unit = match.group(1).lower(), match.group(2), (match.group(3) or "").lower()
+    if unit and unit != {"blackbody": "k", "led": "nm"}[kind]:
+        raise BrrdfError(f"illuminant {text!r}: a {kind} takes "
+                         f"{'kelvin' if kind == 'blackbody' else 'nm'}, not {unit!r}")
     try:
         value = float(number)
     except ValueError:

@@ -12,6 +12,7 @@ simulated scan keeps ``ground_truth.ply``.
 from __future__ import annotations
 
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from processing.brrdf.errors import BrrdfError
 from processing.brrdf.grid import BispectralGrid, default_grid
 from processing.brrdf.materials import GonioMaterial, angular_terms, load_material
 from processing.brrdf.simulation import GoniometerSetup
+from processing.brrdf.store import write_brrdf
 from processing.brrdf.table import DEFAULT_BINS, BrrdfTable, bin_centres
 
 GROUND_TRUTH_TABLE = "ground_truth.brrdf.zarr"
@@ -58,8 +60,28 @@ def ground_truth_table(material: GonioMaterial, grid: BispectralGrid | None = No
     for index, angle in enumerate(theta_o):     # one θ_o slice at a time keeps memory low
         terms = angular_terms(material.angular, angle, *inner)          # (3, n_θi, n_φd)
         values[index] = np.einsum("cij,ck->ijk", terms, pair_terms)
-    metadata = {"kind": "ground truth", "material": material.to_dict(), "convention": CONVENTION}
+    metadata = {"kind": "ground truth", "material": material.to_dict(), "convention": CONVENTION,
+                "provenance": {"source": "virtual goniometer ground truth",
+                               "material_settings": _settings(material)}}
     return BrrdfTable.from_values(grid, values, metadata=metadata)
+
+
+def write_ground_truth(folder: str | Path, material: GonioMaterial, *,
+                       grid: BispectralGrid | None = None, bins: Any = DEFAULT_BINS) -> Path:
+    """Write `ground_truth_table` as ``folder/ground_truth.brrdf.zarr`` (atomically; e.g. as
+    the ``prepare`` of `devices.acquisition.start_session`).
+
+    Raises
+    ------
+    BrrdfError
+        The material does not cover the grid, or the store cannot be written.
+    """
+    return write_brrdf(Path(folder) / GROUND_TRUTH_TABLE, ground_truth_table(material, grid,
+                                                                             bins))
+
+
+def _settings(material: GonioMaterial) -> dict[str, Any]:
+    return {"material": material.origin or material.name, **material.angular.to_dict()}
 
 
 def optics_description(setup: GoniometerSetup) -> dict[str, Any]:
@@ -85,8 +107,7 @@ def ground_truth_attributes(material: GonioMaterial, setup: GoniometerSetup, *,
     rebuilds the material from them.
     """
     grid = grid or default_grid()
-    settings = dict(material_settings or {"material": material.origin or material.name,
-                                          **material.angular.to_dict()})
+    settings = dict(material_settings or _settings(material))
     return {"material": material.to_dict(), "material_settings": settings,
             "setup": setup.to_dict(), "optics": optics_description(setup),
             "grid": grid.to_dict(), "bins": [int(b) for b in BrrdfTable(grid, bins).bins],

@@ -23,13 +23,14 @@ measurement of a particular unit):
   (The real filter also narrows as λ² in the blue, which would only cost light; 10 nm is the
   seed's lower bound.) Crosstalk: the side lobes of the Lyot profile by their mean
   envelope 1/(2π²u²) (neither real filters nor the spectrometers that measure them show the
-  ideal nulls between the lobes), scaled by ``side_lobe_scale`` = 0.3 — an assumption giving
-  0.55 % (400 nm) to 1.5 % (720 nm) of the peak at the neighbouring band 20 nm away. With both
+  ideal nulls between the lobes; u = 1 is the first zero), scaled by ``side_lobe_scale`` =
+  0.3 and falling as u⁻⁴ beyond the third lobe (u > 3: stage errors and the blocking glass
+  end the ideal u⁻² tail) — assumptions giving 0.5 % (400–500 nm) to 1.5 % (720 nm) of the
+  peak at the neighbouring band 20 nm away, 0.1–0.3 % at 40 nm — plus a flat out-of-band
+  leakage of 10⁻⁴ of the polariser transmission (LCTF blocking of OD 4, assumed). With both
   filters, a white reflector seen at λ_o = λ_i + 20 nm gives 1–2 % of its diagonal signal up
   to 600 nm, 4 % at 650 and 11 % at 720 nm (the pass bands overlap there) — the "slight
-  crosstalk between neighboring filter bands" of seed §4.4.2 — plus a flat
-  out-of-band leakage of 5·10⁻⁴ of the polariser transmission (datasheets specify blocking
-  of OD 3–4 outside the band). Peak
+  crosstalk between neighboring filter bands" of seed §4.4.2. Peak
   transmission: a logistic curve, 11 % at 400 nm, 24 % at 450, 38 % at 500, 49 % at 560, 54 %
   at 650, 55 % at 720 nm — the shape of VariSpec VIS transmission curves for unpolarised light
   (the entrance polariser alone takes half; the blue is lost in the liquid-crystal stages).
@@ -44,9 +45,9 @@ measurement of a particular unit):
   normalised to the integrated irradiance `LED_INTEGRATED_IRRADIANCE` = 10 (in units of the
   xenon's spectral irradiance at 560 nm × 1 nm): a little more than the xenon delivers
   through the light filter at 600 nm (8.5), and 8–24× the filtered xenon at 420–400 nm —
-  why the seed added them. The LEDs light the sample directly (the wheel sits beside the xenon light guide, seed
-  Fig. 4.4), not through the light filter: for an LED capture the light filter setting does
-  not matter.
+  why the seed added them. The LEDs light the sample directly (the wheel sits beside the
+  xenon light guide, seed Fig. 4.4), not through the light filter: for an LED capture the
+  light filter setting does not matter.
 - **Camera QE**: a typical monochrome interline CCD with microlenses (the class of the
   ProgRes MFcool's sensor): peak 0.62 at 500 nm, 0.42 at 400, 0.54 at 600, 0.36 at 700 nm,
   0.22 at 780 nm, 0.05 at 300 nm (PCHIP through these points).
@@ -88,6 +89,8 @@ class LctfModel:
         Peak transmission ``peak_max / (1 + exp(−(λ − peak_half_nm) / peak_width_nm))``.
     side_lobe_scale
         Side lobes of the ideal Lyot profile sinc² are multiplied by this (crosstalk).
+    wing_knee
+        Beyond this many first-zero distances (u) the side lobes fall as u⁻⁴, not u⁻².
     leakage
         Out-of-band transmission, relative to the peak transmission at that wavelength.
     """
@@ -101,7 +104,8 @@ class LctfModel:
     peak_half_nm: float = 463.3
     peak_width_nm: float = 45.65
     side_lobe_scale: float = 0.3
-    leakage: float = 5e-4
+    wing_knee: float = 3.0
+    leakage: float = 1e-4
 
     def fwhm_nm(self, centre_nm: float) -> float:
         """Pass-band FWHM (nm) when tuned to ``centre_nm``."""
@@ -130,7 +134,10 @@ class LctfModel:
         main = np.where(np.abs(u) < 1.0, np.sinc(u) ** 2, 0.0)
         # The side lobes by their mean envelope 1/(2π²u²): neither real filters nor the
         # spectrometers that measure them show the ideal profile's nulls.
-        wings = self.side_lobe_scale / (2.0 * np.pi ** 2 * np.maximum(u * u, 1e-12))
+        u2 = np.maximum(u * u, 1e-12)
+        knee2 = self.wing_knee ** 2
+        wings = self.side_lobe_scale / (2.0 * np.pi ** 2 * u2) * np.where(
+            u2 > knee2, knee2 / u2, 1.0)
         lobes = np.where(np.abs(u) < 0.5, main, np.maximum(main, wings))
         polariser = self.peak_transmission(wavelengths)
         return (self.peak_transmission(centre) * lobes

@@ -75,6 +75,9 @@ RGBXRGB_REDUCED = "rgbxrgb-reduced"
 RGB = "rgb"
 #: The representations a preview can use, fullest first.
 REPRESENTATIONS = (BISPECTRAL, SPECTRAL, RGBXRGB, RGBXRGB_REDUCED, RGB)
+#: The illuminants of the tab's previews (seed Figs. 4.13–4.16): daylight, the 5600 K of the
+#: seed's photographs, the 400 nm UV LED.
+PREVIEW_ILLUMINANTS = ("D65", "blackbody:5600", "led:400")
 #: The wavelengths a grid must cover on both axes to be rendered (nm): outside them the CIE
 #: 1931 CMFs hold < 0.1 % of their weight, inside they cannot be left out.
 VISIBLE_RANGE_NM = (400.0, 700.0)
@@ -384,8 +387,8 @@ def render_spheres(material: Any, illuminant: str | colour.Illuminant,
     Raises
     ------
     BrrdfError
-        Unknown representation or illuminant, a material that does not cover the grid or a
-        grid that does not cover the visible range.
+        Unknown representation or illuminant, a material that does not cover the grid, a
+        grid that does not cover the visible range, or a view without a lit, seen pixel.
     """
     unknown = [r for r in representations if r not in REPRESENTATIONS]
     if unknown or not representations:
@@ -393,6 +396,9 @@ def render_spheres(material: Any, illuminant: str | colour.Illuminant,
                          f"expected one of {', '.join(REPRESENTATIONS)}")
     angles = sphere_angles(view.beta_rad, view.resolution, **view.geometry)
     mask = np.asarray(angles.mask, dtype=bool)
+    if not mask.any():
+        raise BrrdfError(f"view: no pixel of the sphere is both lit and seen at β = "
+                         f"{math.degrees(view.beta_rad):g}°")
     theta_o, theta_i, phi_d = (np.asarray(a, np.float64)[mask]
                                for a in (angles.theta_o, angles.theta_i, angles.phi_d))
     grid, values = material_samples(material, theta_o, theta_i, phi_d, grid=grid)
@@ -402,8 +408,7 @@ def render_spheres(material: Any, illuminant: str | colour.Illuminant,
     out = {}
     for representation in representations:
         xyz = np.zeros(mask.shape + (3,))
-        xyz[mask] = sample_xyz(values, light, representation,
-                                  uv_band=uv_band) * cosine
+        xyz[mask] = sample_xyz(values, light, representation, uv_band=uv_band) * cosine
         out[representation] = SphereRendering(representation, light.illuminant, xyz, mask,
                                               light.white_xyz, light.exposure)
     return out
@@ -446,6 +451,16 @@ def delta_e2000_to_bispectral(rendering: SphereRendering, bispectral: SphereRend
         raise BrrdfError("delta_e2000_to_bispectral: no lit, visible sphere pixel")
     delta = colour.delta_e2000(rendering.xyz[mask], bispectral.xyz[mask], rendering.white_xyz)
     return {"mean": float(np.mean(delta)), "p95": float(np.percentile(delta, 95.0))}
+
+
+def errors_to_bispectral(renderings: dict[str, SphereRendering]) -> dict[str, dict[str, float]]:
+    """`delta_e2000_to_bispectral` of each rendering of `render_spheres` (which must include
+    the bispectral one): representation → ``{"mean": …, "p95": …}``."""
+    if BISPECTRAL not in renderings:
+        raise BrrdfError("errors_to_bispectral: the renderings lack the bispectral one")
+    reference = renderings[BISPECTRAL]
+    return {name: delta_e2000_to_bispectral(rendering, reference)
+            for name, rendering in renderings.items()}
 
 
 def mean_srgb(rendering: SphereRendering) -> list[float]:

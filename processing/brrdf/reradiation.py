@@ -358,7 +358,8 @@ def read_csv(path: str | Path) -> ReradiationMatrix:
     lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
     comments: list[str] = []
     start = 0
-    while start < len(lines) and (not lines[start].strip() or lines[start].lstrip().startswith("#")):
+    while start < len(lines) and (not lines[start].strip()
+                                  or lines[start].lstrip().startswith("#")):
         if lines[start].strip():
             comments.append(lines[start].lstrip()[1:].strip())
         start += 1

@@ -229,6 +229,6 @@ class GoniometerRenderer:
 
     def frame(self, beta_rad: float, emission_nm: float | None, excitation_nm: float | None,
               source: str | None, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
-        """The noisy, quantised ``uint16`` image of the capture (same ``rng`` state → same image)."""
+        """The noisy, quantised ``uint16`` image of the capture (one ``rng`` state, one image)."""
         electrons = self.mean_electrons(beta_rad, emission_nm, excitation_nm, source, exposure_s)
         return expose(electrons, self.setup.sensor, rng)

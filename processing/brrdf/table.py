@@ -36,6 +36,8 @@ AXIS_NAMES = ("theta_o", "theta_i", "phi_d")
 #: Angles this far outside their range (rounding of arccos) count as on its edge.
 ANGLE_SLACK = 1e-9
 FILL_METHODS = ("diffusion",)
+#: Values interpolated per block of a lookup (points × pairs), to bound its memory.
+_LOOKUP_BLOCK = 2 ** 22
 
 
 def _bins(bins: Any) -> tuple[int, int, int]:
@@ -272,11 +274,13 @@ class BrrdfTable:
         i, j, k = (np.minimum((a.ravel()[keep] * (n / top)).astype(np.int64), n - 1)
                    for a, n, top in zip(arrays, self.bins, AXIS_MAX))
         flat = np.ravel_multi_index((i, j, k), self.bins)
-        kept = flat_values[keep]
-        # A sparse (bins × samples) indicator times the values: the per-bin sums of all pairs.
-        indicator = sparse.csr_matrix((np.ones(flat.size), (flat, np.arange(flat.size))),
-                                      shape=(math.prod(self.bins), flat.size))
-        self._sums += (indicator @ kept).reshape(self._sums.shape)
+        # A sparse (touched bins × samples) indicator times the values: the per-bin sums of
+        # all pairs at once, without a dense array of every bin.
+        touched, row = np.unique(flat, return_inverse=True)
+        indicator = sparse.csr_matrix((np.ones(flat.size), (row, np.arange(flat.size))),
+                                      shape=(touched.size, flat.size))
+        sums = self._sums.reshape(-1, self.grid.n_pairs)
+        sums[touched] += indicator @ flat_values[keep]
         self._counts += np.bincount(flat, minlength=math.prod(self.bins)).reshape(self.bins)
         return int(flat.size)
 
@@ -342,10 +346,21 @@ class BrrdfTable:
             table = np.ascontiguousarray(table[..., int(pair)])[..., None]
         arrays = _angle_arrays(theta_o, theta_i, phi_d, fold=True)
         shape = arrays[0].shape
-        valid = np.all(np.isfinite(np.stack([a.ravel() for a in arrays])), axis=0)
+        flat = [a.ravel() for a in arrays]
+        channels = table.shape[-1]
+        result = np.empty((flat[0].size, channels))
+        block = max(1, _LOOKUP_BLOCK // channels)       # bounds the temporaries' memory
+        for start in range(0, flat[0].size, block):
+            part = slice(start, start + block)
+            result[part] = self._interpolate(table, [a[part] for a in flat])
+        result = result.reshape(shape + (channels,))
+        return result[..., 0] if pair is not None else result
+
+    def _interpolate(self, table: np.ndarray, angles: list[np.ndarray]) -> np.ndarray:
+        valid = np.all(np.isfinite(np.stack(angles)), axis=0)
         lower, fraction = [], []
-        for a, n, top in zip(arrays, self.bins, AXIS_MAX):
-            position = np.where(valid, a.ravel(), 0.0) * (n / top) - 0.5   # in bin-centre units
+        for a, n, top in zip(angles, self.bins, AXIS_MAX):
+            position = np.where(valid, a, 0.0) * (n / top) - 0.5       # in bin-centre units
             base = np.clip(np.floor(position), 0, n - 2).astype(np.int64)
             lower.append(base)
             fraction.append(np.clip(position - base, 0.0, 1.0))
@@ -358,8 +373,7 @@ class BrrdfTable:
             result += weight[:, None] * table[lower[0] + offsets[0], lower[1] + offsets[1],
                                               lower[2] + offsets[2]]
         result[~valid] = np.nan
-        result = result.reshape(shape + (table.shape[-1],))
-        return result[..., 0] if pair is not None else result
+        return result
 
 
 def _laplacian(bins: tuple[int, int, int]) -> sparse.csr_matrix:

@@ -100,8 +100,9 @@ def test_white_pixel_collects_what_the_chain_integral_predicts(gonio):
     frames = np.stack([electrons(gonio.camera.snap().image, gonio.camera) for _ in range(24)])
     angles = geometry(gonio.camera, 0.0)
     chain = sum(w_c * w_l for w_c, w_l in zip(*optics.capture_weights(650.0, 650.0, "xenon")))
+    dark = gonio.camera.setup.dark_current_e_per_s
     expected = ANCHOR_EXPOSURE_S * (RADIANCE_SCALE_E_PER_S * 0.99 * chain
-                                    * np.cos(angles.theta_i) + gonio.camera.setup.dark_current_e_per_s)
+                                    * np.cos(angles.theta_i) + dark)
     centre = (slice(HEIGHT // 2 - 3, HEIGHT // 2 + 4), slice(WIDTH // 2 - 3, WIDTH // 2 + 4))
     assert angles.theta_i[HEIGHT // 2, WIDTH // 2] == pytest.approx(0.0, abs=1e-9)
     measured = frames[:, centre[0], centre[1]].mean()
@@ -265,3 +266,82 @@ def test_the_shipped_profile_connects_every_role_of_the_goniometer():
         assert frame.meta.extra["emission_nm"] == 600.0 and frame.image.shape == (240, 320)
     finally:
         manager.close_all()
+
+
+# -- the spectral calibration on the virtual goniometer ---------------------------------------
+LADDER_S = [0.001 * 4 ** k for k in range(8)]          # 1 ms … 16 s, every other doubling
+
+
+def bispectral_capture(rig: Goniometer, beta_deg: float):
+    """Every pair of the default grid, HDR-merged: (pixels, K) rates / cos θ_i of the pixels
+    facing camera and light (cos > 0.8), and those pixels' angles."""
+    from processing.brrdf.calibration import merge_exposures
+    from processing.brrdf.grid import default_grid
+    rig.set(beta_deg=beta_deg)
+    angles = geometry(rig.camera, math.radians(beta_deg))
+    use = angles.mask & (np.cos(angles.theta_i) > 0.8) & (np.cos(angles.theta_o) > 0.8)
+    rates = []
+    for emission, excitation in default_grid().pairs:
+        source = optics.default_source(excitation)
+        rig.set(emission_nm=emission, source=source,
+                excitation_nm=excitation if source in optics.FILTERED_SOURCES else None)
+        frames = []
+        for exposure in LADDER_S:
+            rig.camera.set_exposure(exposure)
+            frames.append(rig.camera.snap().image)
+        merged = merge_exposures(np.array(frames), LADDER_S, rig.camera.setup.sensor,
+                                 dark_current_e_per_s=rig.camera.setup.dark_current_e_per_s)
+        rates.append(merged.rate[use] / np.cos(angles.theta_i[use]))
+    return np.array(rates).T, (angles.theta_o[use], angles.theta_i[use], angles.phi_d[use])
+
+
+@pytest.fixture(scope="module")
+def spectralon_calibration():
+    from devices.sim.scene import reset_scenes
+    from processing.brrdf.calibration import calibrate_spectralon, goniometer_chain
+    from processing.brrdf.grid import default_grid
+    reset_scenes()
+    rig = Goniometer(material="spectralon", seed=1)
+    try:
+        captured, _ = bispectral_capture(rig, 0.0)
+    finally:
+        rig.close()
+        reset_scenes()
+    grid = default_grid()
+    return calibrate_spectralon(captured.mean(axis=0), grid, goniometer_chain(grid))
+
+
+def test_another_spectralon_capture_calibrates_to_rows_of_099(spectralon_calibration):
+    """Calibrated on one capture (β = 0), a second one (β = 10°, other noise) sums to 0.99."""
+    from processing.brrdf.calibration import row_sums
+    rig = Goniometer(material="spectralon", seed=2)
+    try:
+        captured, _ = bispectral_capture(rig, 10.0)
+    finally:
+        rig.close()
+    grid = spectralon_calibration.grid
+    for crosstalk in (False, True):
+        sums = row_sums(spectralon_calibration.apply(captured.mean(axis=0), crosstalk=crosstalk),
+                        grid)
+        assert np.allclose(sums, 0.99, rtol=0.005), sums
+    corrected = spectralon_calibration.apply(captured.mean(axis=0))
+    assert np.allclose(corrected[grid.diagonal], 0.99, rtol=0.005)
+    assert np.all(np.abs(corrected[~grid.diagonal]) < 0.005)
+
+
+@pytest.mark.parametrize("name, bound", [("TEXTYELL", 0.025), ("HERPIORA", 0.03),
+                                         ("POLGREE", 0.035), ("CIBA12", 0.02)])
+def test_calibrated_captures_of_the_measured_materials_match_the_ground_truth(
+        spectralon_calibration, name, bound):
+    """Simulator + Spectralon calibration against the true f̃ (diffuse samples, β = 40°):
+    what is left is the filters' band averaging and the calibration's row normalisation
+    (noise-free: 0.8–2.2 %)."""
+    rig = Goniometer(material=name, specular=0.0, seed=3)
+    try:
+        captured, angles = bispectral_capture(rig, 40.0)
+        truth = rig.camera.material.evaluate(*angles, spectralon_calibration.grid)
+    finally:
+        rig.close()
+    estimate = spectralon_calibration.apply(captured)
+    error = np.linalg.norm(estimate - truth) / np.linalg.norm(truth)
+    assert error < bound, error

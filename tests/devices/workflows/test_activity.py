@@ -4,22 +4,16 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 
 import pytest
-import tomli_w
 
-from devices.manager import DeviceManager
 from devices.plans.steps import Capture, MoveTurntable
-from devices.profile import load_profile
 from devices.protocols import REPORTS_ACTIVITY
 from devices.sim.scene import reset_scenes
 from devices.workflows import plan_run
-from devices.workflows.jobs import ThreadJobs
 from devices.workflows.plan_run import PlanRun, device_activity, submit_plan_run
 from devices.workflows.spacetime import SpaceTimeWorkflow
-from devices.workflows.studio import StudioState, capabilities
-from resources import VIRTUAL_PROFILE
+from devices.workflows.studio import capabilities
 
 TIMEOUT_S = 120.0
 # angles no other test renders, so the shared renderer has to precompute them here
@@ -28,25 +22,19 @@ LIVE_ANGLE_DEG = 151.0
 
 
 @pytest.fixture
-def rig(tmp_path, monkeypatch):
+def fresh_scenes():
+    """The tests turn the table: the next test gets a new scene, not the turned one."""
+    reset_scenes()
+    yield
+    reset_scenes()
+
+
+@pytest.fixture
+def rig(fresh_scenes, small_rig, monkeypatch):
     """A fresh virtual rig at 160×120 with a fast turntable; plan steps polled every 20 ms (a
-    precomputation at this size may take well under a second on a fast machine). The tests
-    turn the table: the next test gets a new scene, not the turned one."""
+    precomputation at this size may take well under a second on a fast machine)."""
     monkeypatch.setattr(plan_run, "ACTIVITY_POLL_S", 0.02)
-    reset_scenes()
-    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
-    data["camera"].update(width=160, height=120)
-    data["turntable"].update(speed_deg_per_s=720.0)
-    path = tmp_path / "small.toml"
-    path.write_text(tomli_w.dumps(data))
-    manager = DeviceManager(load_profile(path))
-    manager.connect_all()
-    studio, jobs = StudioState(manager), ThreadJobs()
-    yield studio, jobs
-    jobs.wait_idle(TIMEOUT_S)
-    assert jobs.shutdown()
-    manager.close_all()
-    reset_scenes()
+    return small_rig()
 
 
 def test_the_virtual_camera_declares_that_it_reports_activity(rig):

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import pickle
-import tomllib
 
 import numpy as np
 import pytest
-import tomli_w
 
 from devices.manager import DeviceManager
 from devices.profile import load_profile, parse_profile
@@ -27,21 +25,9 @@ TIMEOUT_S = 120.0
 # --- fixtures and helpers ----------------------------------------------------------------------
 
 @pytest.fixture
-def rig(tmp_path):
+def rig(small_rig):
     """A studio on the virtual rig at 160×120 with a 48-sheet projector (devices connected)."""
-    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
-    data["camera"].update(width=160, height=120)
-    data["sheet_projector"].update(sheet_count=48)
-    data["turntable"].update(speed_deg_per_s=720.0)
-    path = tmp_path / "small.toml"
-    path.write_text(tomli_w.dumps(data))
-    manager = DeviceManager(load_profile(path))
-    manager.connect_all()
-    studio, jobs = StudioState(manager), ThreadJobs()
-    yield studio, jobs
-    jobs.wait_idle(TIMEOUT_S)
-    assert jobs.shutdown()
-    manager.close_all()
+    return small_rig(sheet_count=48)
 
 
 @pytest.fixture

@@ -29,7 +29,8 @@ def test_illuminants_by_name(name, expected):
 
 @pytest.mark.parametrize("name", ["D66", "", "blackbody", "blackbody:", "blackbody:abc",
                                   "blackbody:10", "blackbody:nan", "led:100", "led:-400",
-                                  "led:inf", "sodium:589"])
+                                  "led:inf", "sodium:589", "led:400k",
+                                  "blackbody:5600nm"])
 def test_unknown_or_out_of_range_illuminants_are_refused_in_one_line(name):
     with pytest.raises(BrrdfError) as info:
         colour.illuminant(name)

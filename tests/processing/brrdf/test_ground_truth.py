@@ -9,10 +9,12 @@ import pytest
 
 from processing.brrdf.grid import default_grid
 from processing.brrdf.ground_truth import (GROUND_TRUTH_TABLE, ground_truth_attributes,
-                                           ground_truth_table, material_from_attributes)
+                                           ground_truth_table, material_from_attributes,
+                                           write_ground_truth)
 from processing.brrdf.materials import fresnel_dielectric, load_material
 from processing.brrdf.reradiation import read_bfc, resample
 from processing.brrdf.simulation import GoniometerSetup
+from processing.brrdf.store import read_brrdf
 from processing.brrdf.table import bin_centres
 
 DATA = Path(__file__).resolve().parents[4] / "shared" / "data" / "bispectral"
@@ -69,3 +71,16 @@ def test_attributes_without_material_settings_are_refused():
     from processing.brrdf.errors import BrrdfError
     with pytest.raises(BrrdfError, match="material_settings"):
         material_from_attributes({"material": "x"})
+
+
+def test_ground_truth_goes_beside_the_session_store(tmp_path):
+    material = load_material("glossy-red")
+    path = write_ground_truth(tmp_path, material, bins=BINS)
+    assert path == tmp_path / "ground_truth.brrdf.zarr"
+    stored = read_brrdf(path)
+    expected = ground_truth_table(material, bins=BINS)
+    assert stored.bins == BINS and stored.grid == expected.grid
+    assert np.array_equal(stored.values, expected.values.astype(np.float32))
+    assert stored.metadata["material"]["name"] == "glossy-red"
+    again = material_from_attributes(stored.metadata["provenance"])
+    assert again.angular == material.angular

@@ -70,6 +70,8 @@ def test_crosstalk_to_the_neighbouring_band_and_out_of_band_leakage(centre):
     peak = transmission.max()
     neighbours = transmission[np.isin(WAVELENGTHS_NM, [centre - 20.0, centre + 20.0])] / peak
     assert np.all((neighbours > 0.003) & (neighbours < 0.02)), neighbours
+    two_bands = transmission[np.isin(WAVELENGTHS_NM, [centre - 40.0, centre + 40.0])] / peak
+    assert np.all(two_bands < 0.004), two_bands
     far = np.abs(WAVELENGTHS_NM - centre) >= 150.0
     floor = LIGHT_LCTF.leakage * LIGHT_LCTF.peak_transmission(WAVELENGTHS_NM[far])
     # far from the band: the leakage floor plus the last of the side-lobe wings

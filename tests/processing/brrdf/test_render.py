@@ -192,9 +192,8 @@ def test_the_fluorescent_yellow_under_d65(shared_dir):
     sample = material(shared_dir, "TEXTYELL")
     errors = {}
     for illuminant in ("D65", "A", "led:400"):
-        spheres = render.render_spheres(sample, illuminant, view=VIEW)
-        errors[illuminant] = {r: render.delta_e2000_to_bispectral(s, spheres["bispectral"])
-                              for r, s in spheres.items()}
+        errors[illuminant] = render.errors_to_bispectral(
+            render.render_spheres(sample, illuminant, view=VIEW))
     assert errors["D65"]["bispectral"] == {"mean": 0.0, "p95": 0.0}
     assert errors["D65"]["rgbxrgb"]["mean"] > 2                     # visibly different
     assert errors["D65"]["rgb"]["mean"] < 2                         # not visibly under D65
@@ -260,6 +259,7 @@ def test_bad_inputs_are_refused_in_one_line(shared_dir, tmp_path):
         lambda: render.lighting(GRID, colour.Illuminant("ir", np.array([800.0, 900.0]),
                                                         np.array([1.0, 1.0]))),
         lambda: render.sample_xyz(np.ones(5), render.lighting(GRID, "D65")),
+        lambda: render.render_sphere(sample, "D65", view=render.SphereView(math.pi, (32, 32))),
     ]
     for problem in problems:
         with pytest.raises(BrrdfError) as info:

@@ -139,7 +139,8 @@ def test_a_missing_array_is_named(store):
     (lambda p: p.mkdir(), "zarr.json: missing"),
     (lambda p: (p.mkdir(), (p / ".zgroup").write_text("{}")), "a Zarr v2 group"),
     (lambda p: (p.mkdir(), (p / "zarr.json").write_text("{not json")), "not readable JSON"),
-    (lambda p: (p.mkdir(), (p / "zarr.json").write_text('{"zarr_format": 3, "node_type": "array"}')),
+    (lambda p: (p.mkdir(), (p / "zarr.json").write_text('{"zarr_format": 3, '
+                                                       '"node_type": "array"}')),
      "expected a Zarr v3 group"),
 ])
 def test_things_that_are_not_stores_are_refused(tmp_path, make, message):

@@ -35,8 +35,8 @@ def random_angles(count, seed=0, theta_max=math.pi / 2):
 def test_a_lambertian_material_is_reproduced_exactly_everywhere():
     grid = default_grid()
     albedo = np.linspace(0.02, 0.98, grid.n_pairs)            # a different value per pair
-    table = goniometer_table(grid, lambda to, ti, pd: np.broadcast_to(albedo, to.shape + albedo.shape),
-                             resolution=128)
+    table = goniometer_table(
+        grid, lambda to, ti, pd: np.broadcast_to(albedo, to.shape + albedo.shape), resolution=128)
     finished = table.finish()
     assert 0.3 < finished.measured.mean() < 1.0               # gaps were filled by diffusion
     angles = random_angles(20000)                             # anywhere, measured or not
@@ -99,11 +99,12 @@ def test_a_half_bin_shift_would_fail_the_ward_bound(ward_table):
     # the bound above is tight enough to see a lookup half a bin off
     theta_o, theta_i, phi_d = random_angles(50_000, seed=5, theta_max=math.radians(70))
     specular = RHO_S[1] * ward_lobe(theta_o, theta_i, phi_d)
-    outside = (specular < 0.025 * RHO_S[1] / (4 * WARD_ALPHA ** 2)) & (theta_o > 0.1) & (theta_i > 0.1)
+    outside = ((specular < 0.025 * RHO_S[1] / (4 * WARD_ALPHA ** 2))
+               & (theta_o > 0.1) & (theta_i > 0.1))
     truth = ward_material(theta_o, theta_i, phi_d)[:, 1]
     shift = math.radians(90 / 32 / 2)
-    shifted = ward_table.lookup(np.clip(theta_o - shift, 0, None), np.clip(theta_i - shift, 0, None),
-                                phi_d, pair=1)
+    shifted = ward_table.lookup(np.clip(theta_o - shift, 0, None),
+                                np.clip(theta_i - shift, 0, None), phi_d, pair=1)
     assert (np.abs(shifted - truth) / truth)[outside].max() > 0.02
 
 
@@ -233,3 +234,13 @@ def test_sphere_images_accumulate_whole_or_as_masked_samples():
     masked.accumulate(angles, image[angles.mask])
     assert np.array_equal(whole.counts, masked.counts)
     assert np.array_equal(whole.means(), masked.means(), equal_nan=True)
+
+
+def test_a_lookup_in_blocks_equals_one_in_one_go(monkeypatch):
+    from processing.brrdf import table as table_module
+    rng = np.random.default_rng(9)
+    table = BrrdfTable.from_values(SMALL_GRID, rng.uniform(0, 1, (6, 6, 6, 2)))
+    angles = random_angles(1001, seed=4)
+    whole = table.lookup(*angles)
+    monkeypatch.setattr(table_module, "_LOOKUP_BLOCK", 14)        # 7 points per block
+    assert np.array_equal(table.lookup(*angles), whole)

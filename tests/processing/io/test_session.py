@@ -91,7 +91,7 @@ def test_a_full_queue_blocks_the_producer_and_drops_nothing(tmp_path, monkeypatc
     original = SessionWriter._write_frame
 
     def slow_write(self, *args):
-        time.sleep(0.01)
+        time.sleep(0.01)                      # a slow disk: the queue fills up
         original(self, *args)
 
     monkeypatch.setattr(SessionWriter, "_write_frame", slow_write)
