@@ -1,5 +1,7 @@
 """``ltstudio brrdf …``: the bispectral BRRDF headless (seed ch. 4).
 
+``brrdf plan`` and ``brrdf reconstruct`` are in `app.commands._brrdf_measurement`.
+
 ``brrdf render`` draws the sample sphere of a measured BRRDF (``BRRDF.zarr``) or of one
 reradiation matrix (a BFC or CSV file, Lambertian) under an illuminant in one of the
 representations of seed §4.6.2 and says how far it is from the full bispectral rendering
@@ -22,10 +24,14 @@ EXPORT_SUFFIXES = (".bfc", ".csv")
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("brrdf", help="bispectral BRRDF: render previews, export "
-                                                 "reradiation matrices")
+    from app.commands._brrdf_measurement import add_plan, add_reconstruct
+
+    parser = subparsers.add_parser("brrdf", help="bispectral BRRDF: plan, reconstruct, render "
+                                                 "previews, export reradiation matrices")
     sub = parser.add_subparsers(dest="brrdf_command", metavar="SUBCOMMAND", required=True,
                                 parser_class=type(parser))
+    add_plan(sub)
+    add_reconstruct(sub)
     _add_render(sub)
     _add_export(sub)
 

@@ -37,7 +37,8 @@ TURNTABLE_SPEED_DEG_PER_S = 360.0
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("simulate", help="record sessions on the virtual FIRS rig")
+    parser = subparsers.add_parser("simulate", help="record sessions on the virtual rig "
+                                                    "(FIRS scanner, goniometer)")
     sub = parser.add_subparsers(dest="simulate_command", metavar="SUBCOMMAND", required=True,
                                 parser_class=type(parser))
     scan = sub.add_parser("scan", help="a laser sweep per turntable orientation into a session")
@@ -67,6 +68,8 @@ def register(subparsers) -> None:
                             "target; default the whole sweep)")
     _common(calib)
     calib.set_defaults(func=simulate_calibration)
+    from app.commands._simulate_brrdf import add_simulate_brrdf
+    add_simulate_brrdf(sub)
     bench = sub.add_parser("bench", help="renderer speed: sweep time and live frame rate")
     bench.add_argument("--resolution", action="append", metavar="WxH",
                        help="repeatable; default 640x480 and 1280x960")

@@ -352,4 +352,5 @@ def actuator_characterisation(*, start_hz: float, stop_hz: float, step_hz: float
 
 
 # Plans of their own modules register themselves on import.
+from devices.plans import brrdf as _brrdf_plans  # noqa: E402,F401
 from devices.plans import calibration as _calibration_plans  # noqa: E402,F401

@@ -315,9 +315,9 @@ def correct_crosstalk(values: Any, calibration: SpectralCalibration) -> np.ndarr
     Returns
     -------
     numpy.ndarray
-        (…, K): each off-diagonal pair less its predicted leak ℓ_k ρ(λ_leak,k), the diagonal
-        of its row plus the leaks taken out of that row (module docstring). ρ is the sample's
-        reflectance from its own diagonal, interpolated at the leak wavelength.
+        (…, K): each off-diagonal pair less its predicted leak ℓ_k ρ(λ_leak,k), the row
+        divided by its diagonal share (module docstring). ρ is the sample's reflectance from
+        its own diagonal, interpolated at the leak wavelength.
     """
     grid = calibration.grid
     array = _pairs_last(values, grid, "values")
@@ -329,12 +329,12 @@ def correct_crosstalk(values: Any, calibration: SpectralCalibration) -> np.ndarr
     reflectance = array[..., diagonal] / np.where(share > 0, share, np.nan)
     rho = reflectance @ _interpolation_matrix(calibration.leak_wavelength_nm, diagonal_nm).T
     leaks = np.where(grid.diagonal, 0.0, calibration.leak_fraction() * np.nan_to_num(rho))
-    corrected = array - leaks
-    # Each row's leaks go back to its diagonal (rows without a diagonal pair keep them out).
-    returned = row_sums(leaks, grid)
-    rows_with_diagonal = grid.emission_index[diagonal]
-    corrected[..., diagonal] += returned[..., rows_with_diagonal]
-    return corrected
+    # The row normalisation counted the Spectralon's leaks into its row sum, so every value of
+    # the row came out low by the row's diagonal share; undo it for the whole row: the
+    # diagonal becomes the reflectance, the off-diagonal cells the fluorescence alone.
+    row_share = np.ones(grid.n_emission)
+    row_share[grid.emission_index[diagonal]] = np.where(share > 0, share, 1.0)
+    return (array - leaks) / row_share[grid.emission_index]
 
 
 # -- HDR merge -------------------------------------------------------------------------------------

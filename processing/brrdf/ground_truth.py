@@ -1,9 +1,12 @@
 """What a simulated goniometer session knows to be true: the material's BRRDF on the bins.
 
 `ground_truth_table` evaluates the material (`processing.brrdf.materials`) at the bin centres
-of a `processing.brrdf.table.BrrdfTable`, in the radiance-factor convention and band-integrated
-by `processing.brrdf.reradiation.resample` — exactly what a perfect measurement binned on that
-grid would hold. `ground_truth_attributes` is the session's ``ground_truth`` attribute
+of a `processing.brrdf.table.BrrdfTable`, in the radiance-factor convention, on the bands the
+instrument's own filters define (`instrument_pair_terms`): a 20 nm sample of the grid means
+what a perfectly calibrated, noise-free, crosstalk-free goniometer with these pass bands
+reports — exactly what a perfect measurement binned on that grid would hold. (Against the box
+bands of `processing.brrdf.reradiation.resample` — the BFC file on the grid — even that perfect
+instrument differs by 1–3 % RMS, the filters' band shape: `box_pair_terms` gives those.) `ground_truth_attributes` is the session's ``ground_truth`` attribute
 (material, goniometer setup, spectral chain, grid, bins, the table's file name), from which the
 true f̃ at any angles can also be recomputed (`material_from_attributes`). A simulated session
 keeps the table beside its store as ``ground_truth.brrdf.zarr`` (`GROUND_TRUTH_TABLE`), as a
@@ -26,7 +29,34 @@ from processing.brrdf.store import write_brrdf
 from processing.brrdf.table import DEFAULT_BINS, BrrdfTable, bin_centres
 
 GROUND_TRUTH_TABLE = "ground_truth.brrdf.zarr"
-CONVENTION = "radiance factor f̃ = π·f per wavelength pair (notes/brrdf.md)"
+CONVENTION = ("radiance factor f̃ = π·f per wavelength pair, on the instrument's pass bands "
+              "(notes/brrdf.md)")
+
+
+def instrument_pair_terms(material: GonioMaterial, grid: BispectralGrid, chain=None
+                          ) -> np.ndarray:
+    """(3, K) the material's spectral terms as the instrument's pass bands see them.
+
+    Per pair k and term A (on the fine wavelengths): the capture's signal Σ w_cam A w_light of
+    the nominal chain, less — for a fluorescence pair — the wavelength-preserving light that
+    leaks through the two filters' overlap (crosstalk), over the chain's response r_k
+    (`processing.brrdf.calibration.SpectralChain`).
+    """
+    from processing.brrdf.calibration import goniometer_chain
+
+    chain = chain or goniometer_chain(grid)
+    response = chain.response(grid)
+    terms = []
+    for fine in material.fine_terms:                      # (M, M) emission × excitation
+        signal = chain.signal(fine)
+        leak = np.einsum("ka,a,ka->k", chain.detection, np.diagonal(fine), chain.illumination)
+        terms.append(np.where(grid.diagonal, signal, signal - leak) / response)
+    return np.stack(terms)
+
+
+def box_pair_terms(material: GonioMaterial, grid: BispectralGrid) -> np.ndarray:
+    """(3, K) the material's spectral terms on the grid's box bands (`reradiation.resample`)."""
+    return material.pair_terms(grid)
 
 
 def ground_truth_table(material: GonioMaterial, grid: BispectralGrid | None = None,
@@ -54,7 +84,7 @@ def ground_truth_table(material: GonioMaterial, grid: BispectralGrid | None = No
     """
     grid = grid or default_grid()
     theta_o, theta_i, phi_d = bin_centres(bins)
-    pair_terms = material.pair_terms(grid)                              # (3, K)
+    pair_terms = instrument_pair_terms(material, grid)                  # (3, K)
     values = np.empty((theta_o.size, theta_i.size, phi_d.size, grid.n_pairs))
     inner = np.meshgrid(theta_i, phi_d, indexing="ij")
     for index, angle in enumerate(theta_o):     # one θ_o slice at a time keeps memory low
@@ -129,3 +159,12 @@ def material_from_attributes(attributes: dict[str, Any]) -> GonioMaterial:
                          f"name, got {settings!r:.80}")
     angular = {k: v for k, v in settings.items() if k != "material"}
     return load_material(settings["material"], **angular)
+
+
+def true_values(material: GonioMaterial, grid: BispectralGrid, theta_o: Any, theta_i: Any,
+                phi_d: Any, *, bands: str = "instrument") -> np.ndarray:
+    """The true f̃ (…, K) at the angle triples, on the instrument's bands or the box bands."""
+    terms = (instrument_pair_terms(material, grid) if bands == "instrument"
+             else box_pair_terms(material, grid))
+    return np.einsum("c...,ck->...k", angular_terms(material.angular, theta_o, theta_i, phi_d),
+                     terms)

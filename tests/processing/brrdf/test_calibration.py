@@ -88,7 +88,10 @@ def test_crosstalk_correction_removes_a_reflectors_leak(chain):
     assert np.abs(raw[~GRID.diagonal]).max() > 0.03                  # leaked reflectance
     assert np.abs(fixed[~GRID.diagonal]).max() < 1.5e-3
     truth = np.interp(GRID.pairs[GRID.diagonal, 0], WAVELENGTHS, reflectance)
-    assert np.allclose(row_sums(fixed, GRID), row_sums(raw, GRID), rtol=1e-12)   # rows kept
+    # each row is divided by the Spectralon's diagonal share: with the leaks out, the
+    # corrected diagonal is the reflectance the filters' pass bands see
+    share = calibration.spectralon[GRID.diagonal] / 0.99
+    assert np.allclose(fixed[GRID.diagonal], raw[GRID.diagonal] / share, rtol=1e-12)
     # on the plateau (not the steep edge at 560–600 nm, where the filters average the curve)
     plateau = truth > 0.8
     assert np.max(np.abs(fixed[GRID.diagonal][plateau] / truth[plateau] - 1)) < 0.025
@@ -217,3 +220,29 @@ def test_correct_crosstalk_needs_pairs_on_the_last_axis(chain):
         correct_crosstalk(np.zeros((170, 3)), calibration)
     batch = calibration.apply(np.tile(chain.signal(0.99 * np.eye(WAVELENGTHS.size)), (4, 1)))
     assert batch.shape == (4, 170) and np.allclose(batch[:, GRID.diagonal], 0.99)
+
+
+@pytest.mark.parametrize("name", ["CIBA12", "HERPIORA", "POLGREE", "TEXTYELL"])
+def test_a_calibrated_noise_free_capture_is_the_instruments_truth(chain, name):
+    """Against the truth on the instrument's own pass bands (the ground truth of simulated
+    sessions) the calibration and crosstalk correction leave < 0.2 % RMS; the box bands of
+    the BFC file differ by the band shape alone (1–3 %)."""
+    from processing.brrdf.ground_truth import instrument_pair_terms
+    from processing.brrdf.materials import load_material
+
+    calibration = calibrate_spectralon(2.0 * chain.signal(0.99 * np.eye(WAVELENGTHS.size)),
+                                       GRID, chain)
+    material = load_material(name)
+    diffuse = material.fine_terms[0] + material.fine_terms[1]      # seen head-on, no lobe
+    measured = calibration.apply(2.0 * chain.signal(diffuse))
+    terms = instrument_pair_terms(material, GRID, chain)
+    truth = terms[0] + terms[1]
+
+    def error(values, reference):
+        return np.sqrt(np.mean((values - reference) ** 2) / np.mean(reference ** 2))
+
+    assert error(measured, truth) < 0.002
+    assert 0.005 < error(truth, resample(material.matrix, GRID)) < 0.03
+    # the Spectralon's corrected rows sum to 0.99
+    spectralon = calibration.apply(2.0 * chain.signal(0.99 * np.eye(WAVELENGTHS.size)))
+    np.testing.assert_allclose(row_sums(spectralon, GRID), 0.99, rtol=1e-9)

@@ -21,19 +21,27 @@ DATA = Path(__file__).resolve().parents[4] / "shared" / "data" / "bispectral"
 BINS = (8, 8, 8)
 
 
-def test_ground_truth_is_the_resampled_matrix_times_the_angular_model():
-    """An independent evaluation: resampled BFC × (1 − a + a cos θ_o) off the diagonal,
-    reflectance + Fresnel·Ward on it."""
+def test_ground_truth_is_the_instruments_bands_times_the_angular_model():
+    """An independent evaluation of the angular model: the material's spectral terms on the
+    instrument's pass bands × (1 − a + a cos θ_o) off the diagonal, reflectance +
+    Fresnel·Ward on it; and those bands against the box-band resample of the file."""
+    from processing.brrdf.ground_truth import instrument_pair_terms
+
     material = load_material("TEXTYELL")
     grid = default_grid()
     table = ground_truth_table(material, grid, BINS)
     assert table.values.shape == BINS + (170,)
-    matrix = resample(read_bfc(DATA / "TEXTYELL.BFC"), grid)
+    terms = instrument_pair_terms(material, grid)
+    box = resample(read_bfc(DATA / "TEXTYELL.BFC"), grid)
+    inst = terms[0] + terms[1]
+    assert 0.005 < np.sqrt(np.mean((inst - box) ** 2) / np.mean(box ** 2)) < 0.03
+    assert np.allclose(terms[2][grid.diagonal], 1.0) and np.allclose(terms[2][~grid.diagonal], 0)
+    matrix = np.where(grid.diagonal, terms[0], inst)
     theta_o, theta_i, phi_d = np.meshgrid(*bin_centres(BINS), indexing="ij")
     a, alpha = 0.15, 0.05
     fluorescence = matrix[None, None, None, ~grid.diagonal] * (
         1 - a + a * np.cos(theta_o))[..., None]
-    assert np.allclose(table.values[..., ~grid.diagonal], fluorescence, rtol=1e-12, atol=1e-15)
+    assert np.allclose(table.values[..., ~grid.diagonal], fluorescence, rtol=1e-9, atol=1e-15)
     w_i = np.stack([np.sin(theta_i), 0 * theta_i, np.cos(theta_i)], -1)
     w_o = np.stack([np.sin(theta_o) * np.cos(phi_d), np.sin(theta_o) * np.sin(phi_d),
                     np.cos(theta_o)], -1)
@@ -42,7 +50,8 @@ def test_ground_truth_is_the_resampled_matrix_times_the_angular_model():
     ward = np.exp(-(1 - cos_h ** 2) / cos_h ** 2 / alpha ** 2) / (
         4 * alpha ** 2 * np.sqrt(np.cos(theta_i) * np.cos(theta_o)))
     specular = fresnel_dielectric(cos_d, 1.5) * ward
-    expected = matrix[grid.diagonal] + specular[..., None]
+    expected = (terms[0][grid.diagonal] + terms[1][grid.diagonal] * np.cos(theta_o)[..., None]
+                + specular[..., None])
     assert np.allclose(table.values[..., grid.diagonal], expected, rtol=1e-9)
     assert table.metadata["material"]["name"] == "TEXTYELL"
     assert table.metadata["kind"] == "ground truth"
