@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -10,6 +11,9 @@ from typing import Any
 from app.commands import CommandError, emit
 
 DEFAULT_ANGLES = "0:150:5"
+#: The reciprocity figure leaves the highlight out (half angle below this): a narrow lobe's
+#: bin mean depends on where in the bin its samples fall.
+RECIPROCITY_MIN_HALF_DEG = 10.0
 DEFAULT_KEY_ANGLES = "0,70,150"
 
 
@@ -34,6 +38,9 @@ def add_plan_options(parser: argparse.ArgumentParser) -> None:
                         help="leave the highlight (half angle below DEG) out of the PCA")
     parser.add_argument("--oversample", type=int, default=0, metavar="N",
                         help="pairs beyond the PCA components")
+    parser.add_argument("--precision", type=float, default=None, metavar="F",
+                        help="noise of a radiance factor at which an exposure series stops "
+                             "lengthening (default: the plan's)")
 
 
 def plan_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -50,6 +57,8 @@ def plan_options(args: argparse.Namespace) -> dict[str, Any]:
                                "method": args.method, "saturate": bool(args.saturate),
                                "mask_highlight_deg": float(args.mask_highlight_deg),
                                "oversample": int(args.oversample)}
+    if args.precision is not None:
+        options["precision"] = float(args.precision)
     if args.target_error is not None:
         options.update(target_error=float(args.target_error), pairs=None)
     else:
@@ -97,7 +106,7 @@ def brrdf_plan(args: argparse.Namespace) -> int:
         if args.key_session is not None:
             estimate = plan_from_key_session(open_session(args.key_session))
         else:
-            _check_material(args.material)
+            check_material(args.material)
             estimate = plan_with_prior(args.material, options)
     except (BrrdfError, PlanError, PlanAborted, PlanReplayError, SessionError, ValueError) \
             as exc:
@@ -107,10 +116,21 @@ def brrdf_plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_material(material: str) -> None:
+def check_material(material: str):
+    """The material, or `BrrdfError` for a garbled or unknown matrix or one that does not
+    cover the bispectral grid (``covers λ … nm, the grid needs …``), naming the file."""
+    from processing.brrdf.errors import BrrdfError
+    from processing.brrdf.grid import default_grid
     from processing.brrdf.materials import load_material
 
-    load_material(material)                  # BrrdfError for a garbled or unknown matrix
+    loaded = load_material(material)
+    try:
+        loaded.pair_terms(default_grid())
+    except BrrdfError as exc:
+        reason = str(exc).rsplit(": ", 1)[-1] if "covers" not in str(exc) else \
+            str(exc)[str(exc).index("covers"):]
+        raise BrrdfError(f"{material}: {reason}") from None
+    return loaded
 
 
 def _plan_text(data: dict[str, Any]) -> str:
@@ -126,6 +146,7 @@ def _plan_text(data: dict[str, Any]) -> str:
 
 def brrdf_reconstruct(args: argparse.Namespace) -> int:
     from processing.brrdf.errors import BrrdfError
+    from processing.brrdf.reciprocity import reciprocity_check
     from processing.brrdf.reconstruct import reconstruct_session
     from processing.brrdf.store import write_brrdf
     from processing.io.atomic import WriteError, check_writable
@@ -147,6 +168,15 @@ def brrdf_reconstruct(args: argparse.Namespace) -> int:
                             "key_angles_deg": result.key_angles_deg,
                             "out": str(args.out),
                             "seconds": round(time.perf_counter() - start, 2)}
+    try:   # Helmholtz reciprocity of the wavelength-preserving pairs (seed §4.4.2)
+        report = reciprocity_check(result.table,
+                                   min_half_angle_rad=math.radians(RECIPROCITY_MIN_HALF_DEG))
+        data["reciprocity"] = {"relative_rms_asymmetry": round(report.relative_rms_asymmetry, 6),
+                               "max_relative_asymmetry": round(report.max_relative_asymmetry, 6),
+                               "bins_compared": report.bins_compared,
+                               "outside_half_angle_deg": RECIPROCITY_MIN_HALF_DEG}
+    except BrrdfError:
+        data["reciprocity"] = None              # too few bins hold samples on both sides
     if result.ground_truth is not None:
         data["ground_truth"] = result.ground_truth.to_json()
     emit(data, args.json, _reconstruct_text)
@@ -157,6 +187,11 @@ def _reconstruct_text(data: dict[str, Any]) -> str:
     lines = [f"{data['out']}: {'×'.join(map(str, data['bins']))} bins, "
              f"{len(data['pairs_measured'])} pairs measured at every angle, "
              f"{data['captures']} captures ({data['frames']} frames)"]
+    if data.get("reciprocity"):
+        lines.append(f"reciprocity: relative RMS asymmetry "
+                     f"{data['reciprocity']['relative_rms_asymmetry']:.4f} over "
+                     f"{data['reciprocity']['bins_compared']} bin pairs (meaningful for a "
+                     "non-fluorescent sample)")
     truth = data.get("ground_truth")
     if truth:
         lines.append(f"ground truth: relative RMS error {truth['relative_rms_error']:.4f} "

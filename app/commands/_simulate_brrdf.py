@@ -31,7 +31,8 @@ def add_simulate_brrdf(sub) -> None:
                        help="pca: key angles, PCA, the chosen pairs elsewhere; full: every "
                             "pair at every angle")
     add_plan_options(brrdf)
-    brrdf.add_argument("--resolution", default="160x120", metavar="WxH")
+    brrdf.add_argument("--resolution", default="320x240", metavar="WxH",
+                       help="camera image (default 320x240, the goniometer profile's)")
     brrdf.add_argument("--seed", type=int, default=0, help="noise seed")
     brrdf.add_argument("--out", required=True, type=Path, metavar="SESSION")
     brrdf.add_argument("--json", action="store_true", help="print JSON")
@@ -63,15 +64,16 @@ def simulate_brrdf(args: argparse.Namespace) -> int:
                                                      schedule_hours)
     from processing.brrdf.errors import BrrdfError
     from processing.brrdf.ground_truth import ground_truth_attributes, write_ground_truth
-    from processing.brrdf.materials import load_material
     from processing.io.session import open_session
 
     width, height = parse_resolution(args.resolution)
     options = plan_options(args)
     options["mode"] = args.plan
     check_new_folder(args.out)
+    from app.commands._brrdf_measurement import check_material
+
     try:
-        material = load_material(args.material)
+        material = check_material(args.material)
         mapping = goniometer_profile(args.material, width, height, args.seed)
         profile = parse_profile(mapping, "ltstudio simulate brrdf")
     except (BrrdfError, ProfileError) as exc:

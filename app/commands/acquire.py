@@ -41,8 +41,9 @@ def register(subparsers) -> None:
                         help="session folder to create (must not exist, or be empty)")
     parser.add_argument("--param", "-p", action="append", default=[], metavar="KEY=VALUE",
                         help="plan parameter, repeatable; values are JSON or comma lists "
-                             "(sheets=200, angles_deg=0,90); a KEY ending in _deg is given in "
-                             "degrees and stored as _rad")
+                             "(sheets=200, angles_deg=0,90), or @FILE for a JSON file; a KEY "
+                             "ending in _deg is given in degrees and stored as _rad (unless "
+                             "the plan takes it in degrees, as brrdf's angles_deg)")
     parser.add_argument("--profile", type=Path, default=None, metavar="FILE",
                         help="device profile (TOML); default: the virtual rig")
     parser.add_argument("--json", action="store_true", help="print JSON")
@@ -50,7 +51,7 @@ def register(subparsers) -> None:
 
 
 def acquire(args: argparse.Namespace) -> int:
-    spec = build_spec(args.plan, parse_params(args.param))
+    spec = build_spec(args.plan, parse_params(args.param, args.plan))
     profile = _load_profile(args.profile)
     summary = dry_run(make_plan(spec))
     check_new_folder(args.out)
@@ -62,21 +63,44 @@ def acquire(args: argparse.Namespace) -> int:
 
 # --- shared with `session resume` ---------------------------------------------------------------
 
-def parse_params(items: list[str]) -> dict[str, Any]:
-    """``["sheets=200", "angles_deg=0,90"]`` → ``{"sheets": 200, "angles_rad": [0, π/2]}``."""
+def parse_params(items: list[str], plan: str | None = None) -> dict[str, Any]:
+    """``["sheets=200", "angles_deg=0,90"]`` → ``{"sheets": 200, "angles_rad": [0, π/2]}``.
+
+    A KEY ending in ``_deg`` becomes ``_rad`` (radians) unless ``plan`` takes that very
+    parameter in degrees. A VALUE ``@FILE`` is the JSON document in FILE (e.g. a spectral
+    calibration).
+    """
+    taken: set[str] = set()
+    if plan is not None:
+        import inspect
+
+        from devices.plans.library import plan_factory
+        try:
+            taken = set(inspect.signature(plan_factory(plan)).parameters)
+        except PlanError:
+            taken = set()
     params: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key:
             raise CommandError(f"--param {item!r}: expected KEY=VALUE")
-        value = _parse_value(text)
-        if key.endswith("_deg"):
+        value = _read_json_file(text, item) if text.startswith("@") else _parse_value(text)
+        if key.endswith("_deg") and key not in taken:
             key, value = key[: -len("_deg")] + "_rad", _degrees_to_radians(value, item)
         if key in params:
             raise CommandError(f"--param {item!r}: parameter {key!r} given twice")
         params[key] = value
     return params
+
+
+def _read_json_file(text: str, item: str) -> Any:
+    path = Path(text[1:])
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CommandError(f"--param {item!r}: {path} is not a readable JSON file "
+                           f"({type(exc).__name__})") from None
 
 
 def _parse_value(text: str) -> Any:

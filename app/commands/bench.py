@@ -30,6 +30,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="benchmarks of the processing code")
     sub = parser.add_subparsers(dest="bench_command", metavar="SUBCOMMAND", required=True,
                                 parser_class=type(parser))
+    from app.commands._bench_brrdf import add_bench_brrdf
+    add_bench_brrdf(sub)
     detect = sub.add_parser("detect", help="surface detection throughput (Mvoxel/s)")
     detect.add_argument("--frames", type=int, default=64, help="frames of the synthetic sweep")
     detect.add_argument("--resolution", default=None, metavar="WxH",

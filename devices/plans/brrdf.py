@@ -156,7 +156,13 @@ def brrdf_spectralon(*, grid: dict | None = None, beta_deg: float = 30.0,
         if rates is None:
             dry = True
             continue
-        values[pair] = float(np.nanmean(rates / cos_i))
+        usable = rates / cos_i
+        if not np.isfinite(usable).any():       # every pixel saturated at every exposure
+            emission, excitation = (float(v) for v in the_grid.pairs[pair])
+            raise PlanAborted(f"spectral calibration: the Spectralon saturates at "
+                              f"({emission:g}, {excitation:g}) nm even at the shortest "
+                              "exposure: dim the light source or stop down the lens")
+        values[pair] = float(np.nanmean(usable))
         if pair % 17 == 16:
             yield Checkpoint(f"spectralon pair {pair}")
     yield SetLight(None)
@@ -178,7 +184,7 @@ def brrdf_measurement(*, calibration: dict, geometry: dict | None = None,
                       key_angles_deg: list[float] | None = None, pairs: int | None = 5,
                       target_error: float | None = None, method: str = "greedy",
                       saturate: bool = False, mask_highlight_deg: float = 0.0,
-                      oversample: int = 0, precision: float = 0.002) -> Plan:
+                      oversample: int = 0, precision: float = 0.0005) -> Plan:
     """A bispectral BRRDF measurement (seed §4.4.3, §4.5); see the module docstring.
 
     Parameters

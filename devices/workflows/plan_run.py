@@ -109,6 +109,10 @@ class PlanRun:
         Called as ``on_frame(index, frame)`` on the run's thread for every frame, after the
         writer stored it (a hook that must see every frame, unlike `latest_frame`); an
         exception in it fails the run.
+    on_step
+        Called as ``on_step(index, step)`` on the run's thread after each step it ran finished
+        (steps replayed on resume are not run again, so not reported); e.g. to follow an
+        adaptive plan's captures and decisions. An exception in it fails the run.
 
     While a step runs, the devices that report activity are polled on a watcher thread (it
     lives as long as the call); `activity` is then the progress text with what they said.
@@ -117,7 +121,8 @@ class PlanRun:
     def __init__(self, manager: DeviceManager, acquisition: Acquisition | None = None, *,
                  plan: Iterable[Step] | None = None, sink: Any = None,
                  roles: Iterable[str] | None = None, total_steps: int | None = None,
-                 on_frame: Callable[[int, Frame], None] | None = None):
+                 on_frame: Callable[[int, Frame], None] | None = None,
+                 on_step: Callable[[int, Step], None] | None = None):
         if (acquisition is None) == (plan is None):
             raise ValueError("give either an acquisition or a plan")
         self.acquisition = acquisition
@@ -134,6 +139,7 @@ class PlanRun:
                             else total_steps)
         self.latest_frame = LatestFrame()
         self.on_frame = on_frame
+        self.on_step = on_step
         self.current_role: str | None = None
         self.current_step: str = ""
         self.outcome: RunOutcome | None = None
@@ -193,6 +199,8 @@ class PlanRun:
                     if self._activity is not None and control is not None:
                         control.progress(*self._step_report)     # the wait is over
                     self._step_report, self._activity = None, None
+                if self.on_step is not None:
+                    self.on_step(event.index, event.step)
             elif isinstance(event, PlanProgress):
                 done[:] = [event.done, max(event.total, done[1])]
             elif isinstance(event, FrameCaptured):

@@ -58,7 +58,8 @@ class ReciprocityReport:
 
 
 def reciprocity_check(table: BrrdfTable, *, pairs: Sequence[int] | None = None,
-                      measured_only: bool = True) -> ReciprocityReport:
+                      measured_only: bool = True, min_half_angle_rad: float = 0.0
+                      ) -> ReciprocityReport:
     """Compare f(θ_o, θ_i, φ_d) with f(θ_i, θ_o, φ_d) over the table's bins.
 
     Parameters
@@ -70,6 +71,9 @@ def reciprocity_check(table: BrrdfTable, *, pairs: Sequence[int] | None = None,
     measured_only
         Compare only bins that hold samples on both sides (default); False compares every bin
         of a finished table (diffusion-filled ones too).
+    min_half_angle_rad
+        Leave out bins whose centre's half angle θ_h is smaller (the highlight: a narrow lobe
+        changes so much within a bin that a bin's mean depends on where its samples fall).
 
     Returns
     -------
@@ -103,6 +107,11 @@ def reciprocity_check(table: BrrdfTable, *, pairs: Sequence[int] | None = None,
     mirrored = np.swapaxes(values, 0, 1)
     upper = np.triu(np.ones((n_o, n_o), dtype=bool), k=1)[..., None]   # a < b: once each
     compare = present & np.swapaxes(present, 0, 1) & upper
+    if min_half_angle_rad > 0:
+        from processing.brrdf.geometry import half_difference
+        theta_o, theta_i, phi_d = np.meshgrid(*table.bin_centres(), indexing="ij")
+        theta_h, _, _ = half_difference(theta_o, theta_i, phi_d)
+        compare &= theta_h >= min_half_angle_rad
     count = int(compare.sum())
     if count == 0:
         raise BrrdfError("no bin and its mirror (θ_o ↔ θ_i) both hold samples: nothing to "

@@ -7,8 +7,12 @@ basis recomputed from the same key-angle frames). Crosstalk is corrected on the 
 every pixel's sample is binned by its (θ_o, θ_i, φ_d) and empty bins are filled by diffusion.
 
 For a simulated session the result is compared with the truth at the angles that were not key
-angles, pixel by pixel (`GroundTruthErrors`): relative RMS error over every pair, the same
-outside the specular highlight ("diffuse"), and the PSNR of the highlight and of the rest.
+angles (`GroundTruthErrors`): the samples of those angles — reconstructed, and the truth at the
+very same angles — are binned apart from the rest, and their bin means compared: the BRRDF
+there, as the table holds it. Figures: the relative RMS error over every pair and bin, the same
+outside the specular highlight ("diffuse": bins whose half angle θ_h is beyond three Ward
+roughnesses), and the PSNR of the highlight and of the rest (peak: the truth's largest value in
+the region). The same figures per pixel (noise not averaged by the bins) come along.
 """
 from __future__ import annotations
 
@@ -72,12 +76,21 @@ class GroundTruthErrors:
     relative_rms_error_diffuse: float
     psnr_highlight_db: float | None
     psnr_rest_db: float
+    bins: int
     pixels: int
     relative_rms_error_box_bands: float | None = None
+    per_pixel: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
-        return {k: (None if v is None else round(float(v), 6)) if k != "pixels" else int(v)
-                for k, v in self.__dict__.items()}
+        out: dict[str, Any] = {}
+        for key, value in self.__dict__.items():
+            if key in ("bins", "pixels"):
+                out[key] = int(value)
+            elif key == "per_pixel":
+                out[key] = value
+            else:
+                out[key] = None if value is None else round(float(value), 6)
+        return out
 
 
 class _ErrorSums:
@@ -186,6 +199,8 @@ def reconstruct_session(reader, *, bins=DEFAULT_BINS, material=None,
         table.accumulate(_samples(setup, beta), setup.corrected(scaled))
     sparse_angles = sorted({c.beta_deg for c in by_role["sparse"]})
     errors = _ErrorSums()
+    estimated = BrrdfTable(grid, bins)           # the non-key angles' samples, apart
+    truths = BrrdfTable(grid, bins)
     measured_pairs: list[int] = list(range(grid.n_pairs))
     if sparse_angles:
         decision = plan.get("pca")
@@ -207,13 +222,16 @@ def reconstruct_session(reader, *, bins=DEFAULT_BINS, material=None,
             full = setup.corrected(completion.reconstruct(scaled))
             table.accumulate(_samples(setup, beta), full)
             if material is not None:
-                _compare(errors, setup, beta, full, material)
+                _compare(errors, setup, beta, full, material, estimated, truths)
     truth = None
     if material is not None and sparse_angles:
-        truth = GroundTruthErrors(errors.relative("all"), errors.relative("rest"),
-                                  errors.psnr("highlight"), errors.psnr("rest"),
-                                  errors.count["all"] // grid.n_pairs,
-                                  errors.relative("box"))
+        truth = _bin_errors(estimated, truths, material)
+        truth.pixels = errors.count["all"] // grid.n_pairs
+        truth.relative_rms_error_box_bands = errors.relative("box")
+        truth.per_pixel = {"relative_rms_error": round(errors.relative("all"), 6),
+                           "relative_rms_error_diffuse": round(errors.relative("rest"), 6),
+                           "psnr_highlight_db": _rounded(errors.psnr("highlight")),
+                           "psnr_rest_db": _rounded(errors.psnr("rest"))}
     if progress is not None:
         progress(1.0, "filling empty bins")
     finished = table.finish(fill="diffusion")
@@ -228,8 +246,27 @@ def _samples(setup: MeasurementSetup, beta: float):
     return angles.theta_o[mask], angles.theta_i[mask], angles.phi_d[mask]
 
 
+def _rounded(value: float | None) -> float | None:
+    return None if value is None else round(float(value), 6)
+
+
+def _bin_errors(estimated: BrrdfTable, truths: BrrdfTable, material) -> GroundTruthErrors:
+    """The errors of the non-key angles' bin means against the truth's bin means."""
+    filled = estimated.counts > 0
+    estimate, truth = estimated.means()[filled], truths.means()[filled]
+    theta_o, theta_i, phi_d = np.meshgrid(*estimated.bin_centres(), indexing="ij")
+    theta_h, _, _ = half_difference(theta_o[filled], theta_i[filled], phi_d[filled])
+    highlight = theta_h < HIGHLIGHT_ALPHAS * float(material.angular.roughness)
+    sums = _ErrorSums()
+    sums.add("all", estimate, truth)
+    sums.add("highlight", estimate[highlight], truth[highlight])
+    sums.add("rest", estimate[~highlight], truth[~highlight])
+    return GroundTruthErrors(sums.relative("all"), sums.relative("rest"), sums.psnr("highlight"),
+                             sums.psnr("rest"), int(filled.sum()), 0)
+
+
 def _compare(errors: _ErrorSums, setup: MeasurementSetup, beta: float, estimate: np.ndarray,
-             material) -> None:
+             material, estimated: BrrdfTable, truths: BrrdfTable) -> None:
     from processing.brrdf.ground_truth import true_values
 
     theta_o, theta_i, phi_d = _samples(setup, beta)
@@ -238,6 +275,10 @@ def _compare(errors: _ErrorSums, setup: MeasurementSetup, beta: float, estimate:
     theta_h, _, _ = half_difference(theta_o, theta_i, phi_d)
     alpha = float(material.angular.roughness)
     highlight = theta_h < HIGHLIGHT_ALPHAS * alpha
+    angles = (theta_o, theta_i, phi_d)
+    good = np.isfinite(estimate).all(axis=1)
+    estimated.accumulate(tuple(a[good] for a in angles), estimate[good])
+    truths.accumulate(tuple(a[good] for a in angles), truth[good])
     errors.add("all", estimate, truth)
     errors.add("box", estimate, box)
     errors.add("highlight", estimate[highlight], truth[highlight])

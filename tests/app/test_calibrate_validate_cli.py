@@ -15,6 +15,7 @@ import sys
 import numpy as np
 import pytest
 
+from devices.plans.calibration import spread_sheets
 from processing.calibration.calibration_file import load_calibration
 from processing.calibration.validation import fit_sphere, validate_scan_session
 
@@ -35,7 +36,13 @@ def test_the_default_sheet_range_is_found_by_the_probe_and_meets_the_bars(defaul
     assert all(len(seen) >= 2 for seen in probe["hits"].values())
     assert 0 < probe["first_sheet"] < probe["last_sheet"] < 255
     truth = report["ground_truth"]
-    assert report["sheets"] == 12                 # every calibration sheet hit the target
+    # each orientation's 12 sheets spread over the range that crosses the target there, and
+    # every one of them hit the target (none wasted)
+    ranges = probe["ranges"]
+    assert len(ranges) == 2 and all(probe["first_sheet"] <= low < high <= probe["last_sheet"]
+                                    for low, high in ranges)
+    planned = {sheet for low, high in ranges for sheet in spread_sheets(low, high, 12)}
+    assert report["sheets"] == len(planned)
     assert min(truth["sheets_sampled"]) >= probe["first_sheet"]
     assert truth["ray_error_mm"] <= 0.05
     assert truth["triangulation_error_mm"] <= 0.05

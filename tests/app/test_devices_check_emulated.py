@@ -5,11 +5,14 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
+import tomli_w
 
 from devices.sim.emulators import FW102CFirmware, GrblFirmware, PtyEmulator, VariSpecFirmware
+from resources import VIRTUAL_PROFILE
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -27,24 +30,17 @@ def emulators(tmp_path):
 
 
 def _profile(tmp_path: Path, emulators) -> Path:
-    virtual = (REPO / "resources/profiles/virtual.toml").read_text()
-    keep = virtual.split("[turntable]")[0] + "[light_selector]" + virtual.split("[light_selector]")[1]
+    """The virtual rig with its turntable and filters replaced by the emulated GRBL table,
+    VariSpec and FW102C (the camera at 160 × 120: its self-test renders a frame)."""
+    data = tomllib.loads(VIRTUAL_PROFILE.read_text())
+    data["camera"].update(width=160, height=120)
+    data["turntable"] = {"plugin": "grbl-turntable", "url": emulators["grbl"].slave_path,
+                         "home_on_connect": True}
+    data["light_filter"] = {"plugin": "varispec-lctf", "url": emulators["varispec"].slave_path}
+    data["camera_filter"] = {"plugin": "fw102c-wheel", "url": emulators["fw102c"].slave_path,
+                             "filters_nm": [400, 450, 500, 550, 600, 650]}
     profile = tmp_path / "bench.toml"
-    profile.write_text(keep + f'''
-[turntable]
-plugin = "grbl-turntable"
-url = "{emulators["grbl"].slave_path}"
-home_on_connect = true
-
-[light_filter]
-plugin = "varispec-lctf"
-url = "{emulators["varispec"].slave_path}"
-
-[camera_filter]
-plugin = "fw102c-wheel"
-url = "{emulators["fw102c"].slave_path}"
-filters_nm = [400, 450, 500, 550, 600, 650]
-''')
+    profile.write_text(tomli_w.dumps(data))
     return profile
 
 

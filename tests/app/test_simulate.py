@@ -10,6 +10,7 @@ import pyvista as pv
 import zarr
 
 from app.cli import main
+from devices.plans.calibration import spread_sheets
 from devices.sim.scene import reset_scenes
 from processing.io.session import LOG_NAME, open_session
 
@@ -84,7 +85,10 @@ def test_calibration_session_has_target_images_and_sheet_images(tmp_path, capsys
     probe = result["sheet_probe"]
     assert probe == reader.plan["sheet_probe"]
     sheets = [r["metadata"]["sheet"] for r in reader.frame_records[34:] if r["metadata"]["role"] == "sheet"]
-    assert probe["first_sheet"] == sheets[0] and probe["last_sheet"] == sheets[2]
+    # each orientation's 3 sheets spread over the range that crosses the target there
+    (low0, high0), (low180, high180) = probe["ranges"]
+    assert sheets == spread_sheets(low0, high0, 3) + spread_sheets(low180, high180, 3)
+    assert probe["first_sheet"] == min(low0, low180) and probe["last_sheet"] == max(high0, high180)
     assert 0 < probe["first_sheet"] < probe["last_sheet"] < 255
     target = reader.read_frame(34).astype(float)
     # the dot grid is visible: dark dots on the bright red plate
