@@ -68,7 +68,8 @@ def parse_profile(data: dict[str, Any], source: str = "<memory>") -> DeviceProfi
         if key == "profile":
             continue
         if key not in ROLE_KINDS:
-            raise ProfileError(f"{source}: unknown role [{key}]; expected one of {', '.join(ROLES)}")
+            raise ProfileError(f"{source}: unknown role [{key!r}]; expected one of "
+                               f"{', '.join(ROLES)}")
         if not isinstance(table, dict):
             raise ProfileError(f"{source}: [{key}] must be a table with plugin and url")
         plugin = table.get("plugin")

@@ -103,8 +103,8 @@ def capture_pair(setup, pair: int, beta_deg: float, role: str, capture_id: int,
         exposure = next_exposure(frames, exposures, pair, beta_deg, setup, policy)
         if exposure is not None and exposure in exposures:
             exposure = None                   # the ladder's end: nothing new to learn
-    if not frames:
-        return None
+    if len(frames) != len(exposures):
+        return None         # a dry run, or one continuing a replayed series: no merge
     mask = setup.geometry.usable(beta_deg)
     return setup.merge(frames, exposures, mask)
 

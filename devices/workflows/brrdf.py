@@ -37,9 +37,11 @@ from typing import Any
 from devices.acquisition import Acquisition, resume_session, start_session
 from devices.manager import DeviceManager
 from devices.plans.steps import Capture, Decision, PlanAborted
-from devices.workflows.brrdf_results import (KeyProgress, compare_angle, dry_run_estimate,
-                                             export_matrix, intermediate_angle, key_progress,
-                                             parse_export_angles, render_previews, session_pca)
+from devices.workflows.brrdf_results import (TABLE_NAME, KeyProgress, ReconstructionOutcome,
+                                             compare_angle, dry_run_estimate, export_matrix,
+                                             key_progress, parse_export_angles,
+                                             reconstruct_measurement, render_previews,
+                                             session_pca)
 from devices.workflows.events import Signal
 from devices.workflows.jobs import Jobs
 from devices.workflows.plan_run import LatestFrame, PlanRun, plan_job
@@ -55,7 +57,6 @@ GONIOMETER_PROFILE = "goniometer.toml"
 OWN_SCENE = "brrdf-tab"
 DEFAULT_RESOLUTION = (160, 120)
 BIN_CHOICES = (16, 32, 64)
-TABLE_NAME = "BRRDF.zarr"
 #: What the estimate can come from.
 PRIOR, KEY_SESSION, DRY_RUN = "prior", "key session", "dry run"
 
@@ -168,6 +169,23 @@ def virtual_goniometer_profile(material: str, resolution: tuple[int, int], seed:
     return data
 
 
+def checked_material(spec: str):
+    """The goniometer material ``spec`` names, refused in one line when its file is garbled or
+    its matrix does not cover the bispectral grid (another wavelength range).
+
+    Raises
+    ------
+    BrrdfError
+        An unknown name, an unreadable file, a matrix on another range.
+    """
+    from processing.brrdf.grid import default_grid
+    from processing.brrdf.materials import load_material
+
+    material = load_material(spec)
+    material.pair_terms(default_grid())
+    return material
+
+
 def _own_scene(data: dict[str, Any]) -> dict[str, Any]:
     """``data`` with every ``sim://`` URL moved to the tab's own scene (same parts)."""
     from urllib.parse import urlsplit
@@ -183,10 +201,12 @@ def _own_scene(data: dict[str, Any]) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class DeviceSource:
-    """Where a measurement runs: the studio's devices, or the model's own virtual goniometer."""
+    """Where a measurement runs: the studio's devices, or the model's own virtual goniometer
+    (``text`` says which and why, ``short`` in a few words)."""
 
     own: bool
     text: str
+    short: str
 
 
 @dataclass(frozen=True)
@@ -260,18 +280,6 @@ class Prepared:
     manager: DeviceManager
     own: bool
     estimate: Any = None
-
-
-@dataclass
-class ReconstructionOutcome:
-    reconstruction: Any                  # processing.brrdf.reconstruct.Reconstruction
-    table_path: Path | None
-    table_error: str | None
-    pca: Any                             # brrdf_results.PcaView or None
-    comparison: Any                      # brrdf_results.AngleComparison or None
-    params: dict[str, Any] = field(default_factory=dict)
-    material: Any = None
-    reciprocity: Any = None
 
 
 class BrrdfWorkflow:
@@ -382,10 +390,13 @@ class BrrdfWorkflow:
         """The devices a measurement runs on now (see the module docstring)."""
         profile = self.studio.manager.profile.name
         if self._studio_goniometer_camera() is not None:
-            return DeviceSource(False, f"the studio's devices (profile {profile!r})")
+            return DeviceSource(False, f"the studio's devices (profile {profile!r})",
+                                f"the studio's devices (profile {profile!r})")
         return DeviceSource(True, "the virtual goniometer's own devices (resources/profiles/"
                                   f"{GONIOMETER_PROFILE}, virtual time): the studio's profile "
-                                  f"{profile!r} has no goniometer camera")
+                                  f"{profile!r} has no goniometer camera",
+                            "the virtual goniometer's own devices (the studio's profile has no "
+                            "goniometer camera)")
 
     def _own_manager(self, mapping: dict[str, Any]) -> DeviceManager:
         """Connect the own goniometer of ``mapping`` (raises `BrrdfError` naming a role)."""
@@ -407,7 +418,7 @@ class BrrdfWorkflow:
                              "first")
         return {role: manager.device(role) for role in ROLES}
 
-    # sample ----------------------------------------------------------------------------------------
+    # sample --------------------------------------------------------------------------------------
     def choose_material(self, spec: str) -> None:
         """Make ``spec`` (a shipped name, glossy-red or a BFC/CSV path) the sample, once it is
         read and found to cover the bispectral grid; a bad file keeps the current one."""
@@ -416,12 +427,7 @@ class BrrdfWorkflow:
         spec = str(spec).strip()
 
         def check() -> dict[str, Any]:
-            from processing.brrdf.grid import default_grid
-            from processing.brrdf.materials import load_material
-
-            material = load_material(spec)
-            material.pair_terms(default_grid())       # refuses a matrix on another range
-            return material.to_dict()
+            return checked_material(spec).to_dict()
 
         def chosen(info: dict[str, Any]) -> None:
             self.settings.material = spec
@@ -436,7 +442,7 @@ class BrrdfWorkflow:
                              _one_line(exc, "material"), stage="material"),
                          report_errors=False)
 
-    # estimate ---------------------------------------------------------------------------------------
+    # estimate ------------------------------------------------------------------------------------
     def start_estimate(self, key_session: str | Path | None = None) -> None:
         """Estimate the plan: from the chosen material as a prior on a small virtual goniometer,
         or from the key angles of a recorded session (``key_session``)."""
@@ -451,9 +457,8 @@ class BrrdfWorkflow:
 
         def from_prior():
             from devices.workflows.brrdf_measurement import plan_with_prior
-            from processing.brrdf.materials import load_material
 
-            load_material(material)             # a clean one-line reason for a bad file
+            checked_material(material)          # a clean one-line reason for a bad file
             return plan_with_prior(material, options, seed=seed)
 
         def from_session():
@@ -462,8 +467,8 @@ class BrrdfWorkflow:
 
             return plan_from_key_session(open_session(key_session))
 
-        source = (f"{PRIOR}: {Path(material).name} on the virtual goniometer" if key_session is None
-                  else f"{KEY_SESSION}: {key_session}")
+        source = (f"{PRIOR}: {Path(material).name} on the virtual goniometer"
+                  if key_session is None else f"{KEY_SESSION}: {key_session}")
         previous = self.state
 
         def done(estimate) -> None:
@@ -486,7 +491,7 @@ class BrrdfWorkflow:
                                                          stage="estimate"),
                          report_errors=False)
 
-    # measurement ------------------------------------------------------------------------------------
+    # measurement ---------------------------------------------------------------------------------
     def start_measurement(self) -> None:
         """Capture the Spectralon, then record the adaptive plan into a new session."""
         if self.busy:
@@ -532,6 +537,7 @@ class BrrdfWorkflow:
                                                          run_spectral_calibration)
         from processing.brrdf.ground_truth import ground_truth_attributes, write_ground_truth
 
+        checked_material(self.settings.material)
         manager = self._own_manager(mapping) if source.own else self.studio.manager
         try:
             devices = self._devices(manager)
@@ -722,7 +728,7 @@ class BrrdfWorkflow:
                              BrrdfState.INTERRUPTED, stage="measurement"),
                          report_errors=False)
 
-    # sessions ---------------------------------------------------------------------------------------
+    # sessions ------------------------------------------------------------------------------------
     def open_session(self, path: str | Path) -> None:
         """Look at a recorded measurement: reconstruct it when complete, else offer Resume."""
         if self.busy:
@@ -776,7 +782,7 @@ class BrrdfWorkflow:
                              f"no PCA to show: {_one_line(exc, 'PCA')}", True),
                          report_errors=False)
 
-    # reconstruction ---------------------------------------------------------------------------------
+    # reconstruction ------------------------------------------------------------------------------
     def reconstruct(self) -> None:
         """Reconstruct the current (complete) session again (e.g. with other bins)."""
         if self.busy or self.session is None:
@@ -865,7 +871,7 @@ class BrrdfWorkflow:
                                                          stage="session"),
                          report_errors=False)
 
-    # previews and export ----------------------------------------------------------------------------
+    # previews and export -------------------------------------------------------------------------
     def preview_material(self) -> None:
         """Previews of the chosen sample itself (the virtual goniometer's material: its truth)."""
         if self.busy:
@@ -927,7 +933,7 @@ class BrrdfWorkflow:
                                                          stage="export"),
                          report_errors=False)
 
-    # lifetime --------------------------------------------------------------------------------------
+    # lifetime ------------------------------------------------------------------------------------
     def _clear_results(self) -> None:
         self.pca = self.outcome = self.table = self.comparison = None
         self.table_source = ""
@@ -936,50 +942,6 @@ class BrrdfWorkflow:
         """Stop a running measurement (its job releases the devices it owns)."""
         if self._run is not None:
             self._run.cancel()
-
-
-def reconstruct_measurement(path: Path, bins: int, control) -> ReconstructionOutcome:
-    """``brrdf reconstruct`` of a complete session (on a worker), with the PCA of its key
-    angles, the table written as ``BRRDF.zarr`` in the session, the reciprocity check and the
-    table against the ground truth at an intermediate angle (simulated sessions)."""
-    from processing.brrdf.ground_truth import material_from_attributes
-    from processing.brrdf.reciprocity import reciprocity_check
-    from processing.brrdf.reconstruct import reconstruct_session
-    from processing.brrdf.store import write_brrdf
-    from processing.io.session import open_session
-
-    reader = open_session(path)
-    if not reader.complete:
-        raise BrrdfError(f"{path}: the measurement is not complete ({reader.frames_written} "
-                         "frames): resume it first")
-    params = reader.plan.get("params") or {}
-    pca = None
-    if params.get("mode", "pca") == "pca":
-        control.progress(0.0, "PCA of the key angles")
-        pca = session_pca(reader, check=control.raise_if_cancelled)
-    result = reconstruct_session(
-        reader, bins=(int(bins),) * 3, check=control.raise_if_cancelled,
-        progress=lambda f, t: control.progress(0.1 + 0.8 * f, t))
-    control.raise_if_cancelled()
-    table_path, table_error = path / TABLE_NAME, None
-    try:
-        write_brrdf(table_path, result.table)
-    except BrrdfError as exc:
-        table_path, table_error = None, str(exc)
-    try:
-        reciprocity = reciprocity_check(result.table)
-    except BrrdfError:
-        reciprocity = None                  # too few bins with samples on both sides
-    truth = reader.attributes.get("ground_truth")
-    material = material_from_attributes(truth) if truth else None
-    candidates = result.sparse_angles_deg or [float(a) for a in params.get("angles_deg", [])]
-    beta = intermediate_angle(candidates, [float(a) for a in params.get("angles_deg", [])]
-                              or candidates)
-    control.progress(0.95, "the reconstruction against the truth")
-    comparison = (compare_angle(params, result.table, beta, material)
-                  if beta is not None else None)
-    return ReconstructionOutcome(result, table_path, table_error, pca, comparison,
-                                 dict(params), material, reciprocity)
 
 
 def _one_line(exc: BaseException, what: str) -> str:

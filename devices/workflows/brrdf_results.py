@@ -12,7 +12,9 @@ Each function turns a session, a table or a material into a small result the vie
 - `render_previews`: the sample sphere under the preview illuminants in every representation,
   with each one's ΔE2000 to the bispectral rendering (`processing.brrdf.render`);
 - `export_matrix`: the reradiation matrix of one angle of a table as BFC or CSV (the code of
-  ``ltstudio brrdf export``).
+  ``ltstudio brrdf export``);
+- `reconstruct_measurement`: ``ltstudio brrdf reconstruct`` of a session with all of the above
+  the tab shows of it.
 """
 from __future__ import annotations
 
@@ -28,13 +30,18 @@ from processing.brrdf.errors import BrrdfError
 
 #: The preview image size (pixels per side): large enough to see the highlight.
 PREVIEW_RESOLUTION = 160
+#: The reconstructed table's name in its session folder.
+TABLE_NAME = "BRRDF.zarr"
+#: The reciprocity figure leaves the highlight out (half angle below this), as
+#: ``brrdf reconstruct`` does: a narrow lobe's bin mean depends on where its samples fall.
+RECIPROCITY_MIN_HALF_DEG = 10.0
 
 
 def _no_check() -> None:
     return None
 
 
-# -- the PCA of the key angles ---------------------------------------------------------------------
+# -- the PCA of the key angles --------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class PcaView:
     """The key angles' PCA and the plan's pair choice.
@@ -135,7 +142,7 @@ def session_pca(reader, *, check: Callable[[], None] = _no_check) -> PcaView:
                    pca.saturated, method, int(samples.shape[0]))
 
 
-# -- estimates and progress ------------------------------------------------------------------------
+# -- estimates and progress -----------------------------------------------------------------------
 def dry_run_estimate(spec: Mapping[str, Any]):
     """The captures and hours of the ``brrdf`` plan ``spec`` from a dry run
     (`devices.workflows.brrdf_measurement.PlanEstimate`, ``counts_estimated``): the exposures
@@ -179,7 +186,7 @@ def key_progress(frame_records: list[dict[str, Any]]) -> KeyProgress:
     return KeyProgress({beta: frozenset(p) for beta, p in keys.items()}, frozenset(sparse))
 
 
-# -- reconstruction against the truth at one angle --------------------------------------------------
+# -- reconstruction against the truth at one angle ------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class AngleComparison:
     """The reconstructed table and the truth at the usable pixels of one turntable angle.
@@ -194,6 +201,7 @@ class AngleComparison:
     estimate: np.ndarray
     truth: np.ndarray | None
     relative_rms_error: float | None
+    relative_rms_error_diffuse: float | None = None
 
     def image(self, values: np.ndarray) -> np.ndarray:
         """(H, W) image of per-pixel ``values`` (N,), NaN off the sphere."""
@@ -227,10 +235,14 @@ def intermediate_angle(sparse_angles_deg: list[float], angles_deg: list[float]) 
 def compare_angle(params: Mapping[str, Any], table, beta_deg: float, material=None
                   ) -> AngleComparison:
     """The table looked up at the usable sphere pixels of ``beta_deg`` (the session's camera
-    geometry, plan parameters ``params``) against ``material``'s truth there (if given)."""
+    geometry, plan parameters ``params``) against ``material``'s truth there (if given): the
+    relative RMS error over every pair, and outside the highlight (half angle beyond
+    `processing.brrdf.reconstruct.HIGHLIGHT_ALPHAS` Ward roughnesses)."""
+    from processing.brrdf.geometry import half_difference
     from processing.brrdf.ground_truth import true_values
     from processing.brrdf.measurement import SphereGeometry
     from processing.brrdf.pairs import relative_rms
+    from processing.brrdf.reconstruct import HIGHLIGHT_ALPHAS
 
     geometry = SphereGeometry.from_dict(params.get("geometry") or {})
     mask = geometry.usable(beta_deg)
@@ -238,14 +250,18 @@ def compare_angle(params: Mapping[str, Any], table, beta_deg: float, material=No
     theta_o, theta_i, phi_d = (np.asarray(a, float)[mask]
                                for a in (angles.theta_o, angles.theta_i, angles.phi_d))
     estimate = np.asarray(table.lookup(theta_o, theta_i, phi_d), np.float64)
-    truth = error = None
+    truth = error = diffuse = None
     if material is not None:
         truth = true_values(material, table.grid, theta_o, theta_i, phi_d)
         error = relative_rms(estimate, truth)
-    return AngleComparison(float(beta_deg), table.grid, np.array(mask), estimate, truth, error)
+        theta_h, _, _ = half_difference(theta_o, theta_i, phi_d)
+        rest = theta_h >= HIGHLIGHT_ALPHAS * float(material.angular.roughness)
+        diffuse = relative_rms(estimate[rest], truth[rest]) if rest.any() else None
+    return AngleComparison(float(beta_deg), table.grid, np.array(mask), estimate, truth, error,
+                           diffuse)
 
 
-# -- previews and export ---------------------------------------------------------------------------
+# -- previews and export --------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class PreviewSet:
     """Sphere images (uint8 sRGB, H × W × 3) per (illuminant, representation) and each
@@ -334,3 +350,63 @@ def export_matrix(table, angles_rad: tuple[float, float, float], path: str | Pat
         return (write_bfc if suffix == ".bfc" else write_csv)(path, matrix)
     except WriteError as exc:
         raise BrrdfError(str(exc)) from None
+
+
+# -- the whole reconstruction ---------------------------------------------------------------------
+@dataclass
+class ReconstructionOutcome:
+    """What `reconstruct_measurement` gives the view."""
+
+    reconstruction: Any                  # processing.brrdf.reconstruct.Reconstruction
+    table_path: Path | None
+    table_error: str | None
+    pca: Any                             # brrdf_results.PcaView or None
+    comparison: Any                      # brrdf_results.AngleComparison or None
+    params: dict[str, Any] = field(default_factory=dict)
+    material: Any = None
+    reciprocity: Any = None
+
+
+def reconstruct_measurement(path: Path, bins: int, control) -> ReconstructionOutcome:
+    """``brrdf reconstruct`` of a complete session (on a worker), with the PCA of its key
+    angles, the table written as ``BRRDF.zarr`` in the session, the reciprocity check and the
+    table against the ground truth at an intermediate angle (simulated sessions)."""
+    from processing.brrdf.ground_truth import material_from_attributes
+    from processing.brrdf.reciprocity import reciprocity_check
+    from processing.brrdf.reconstruct import reconstruct_session
+    from processing.brrdf.store import write_brrdf
+    from processing.io.session import open_session
+
+    reader = open_session(path)
+    if not reader.complete:
+        raise BrrdfError(f"{path}: the measurement is not complete ({reader.frames_written} "
+                         "frames): resume it first")
+    params = reader.plan.get("params") or {}
+    pca = None
+    if params.get("mode", "pca") == "pca":
+        control.progress(0.0, "PCA of the key angles")
+        pca = session_pca(reader, check=control.raise_if_cancelled)
+    result = reconstruct_session(
+        reader, bins=(int(bins),) * 3, check=control.raise_if_cancelled,
+        progress=lambda f, t: control.progress(0.1 + 0.8 * f, t))
+    control.raise_if_cancelled()
+    table_path, table_error = path / TABLE_NAME, None
+    try:
+        write_brrdf(table_path, result.table)
+    except BrrdfError as exc:
+        table_path, table_error = None, str(exc)
+    try:
+        reciprocity = reciprocity_check(
+            result.table, min_half_angle_rad=math.radians(RECIPROCITY_MIN_HALF_DEG))
+    except BrrdfError:
+        reciprocity = None                  # too few bins with samples on both sides
+    truth = reader.attributes.get("ground_truth")
+    material = material_from_attributes(truth) if truth else None
+    candidates = result.sparse_angles_deg or [float(a) for a in params.get("angles_deg", [])]
+    beta = intermediate_angle(candidates, [float(a) for a in params.get("angles_deg", [])]
+                              or candidates)
+    control.progress(0.95, "the reconstruction against the truth")
+    comparison = (compare_angle(params, result.table, beta, material)
+                  if beta is not None else None)
+    return ReconstructionOutcome(result, table_path, table_error, pca, comparison,
+                                 dict(params), material, reciprocity)

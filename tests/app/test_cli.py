@@ -114,7 +114,7 @@ def test_bad_profile_names_the_field(tmp_path):
     assert "[turntable] needs plugin" in result.stderr
     profile.write_text('[laser_cannon]\nplugin = "x"\n')
     result = ltstudio("devices", "check", "--profile", str(profile))
-    assert "unknown role [laser_cannon]" in result.stderr
+    assert "unknown role ['laser_cannon']" in result.stderr
 
 
 def test_screenshot_writes_png_of_the_window(tmp_path):

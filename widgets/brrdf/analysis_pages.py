@@ -105,7 +105,7 @@ class PcaPage(QWidget):
         domain = "saturated values" if view.saturated else "radiance factors"
         self.caption.setText(f"PCA of {view.samples} key-angle samples ({domain}); the plan "
                              f"keeps {view.components} components. Heat maps: λ_i across, "
-                             "λ_o up (nm); blank above the diagonal (λ_o < λ_i).")
+                             "λ_o up (nm); blank where λ_o < λ_i (right of the diagonal).")
 
 
 def _small_font():
@@ -138,6 +138,7 @@ class PairsPage(QWidget):
         self.curve_plot = pg.PlotWidget(title="residual error")
         self.curve_plot.setBackground("w")
         self.curve_plot.setLabel("bottom", "pairs")
+        self.curve_plot.setLabel("left", "relative RMS")
         self.curve = self.curve_plot.plot(pen=pg.mkPen("#1f5fbf", width=2), symbol="o",
                                           symbolSize=5, symbolBrush="#1f5fbf")
         self.chosen_line = pg.InfiniteLine(angle=90, pen=pg.mkPen("#e0501a", width=2))
@@ -162,6 +163,8 @@ class PairsPage(QWidget):
                    ) -> None:
         """Mark ``pairs`` (indices into ``grid``, in the order chosen) and draw ``curve``."""
         emission, excitation = grid.pairs[:, 0], grid.pairs[:, 1]
+        self.grid_plot.setXRange(float(excitation.min()) - 20, float(excitation.max()) + 20)
+        self.grid_plot.setYRange(float(emission.min()) - 20, float(emission.max()) + 20)
         off = ~grid.diagonal
         self.all_pairs.setData(excitation[off], emission[off])
         self.diagonal.setData(excitation[grid.diagonal], emission[grid.diagonal])
@@ -171,7 +174,7 @@ class PairsPage(QWidget):
             self.grid_plot.removeItem(label)
         self.order_labels = []
         for order, k in enumerate(chosen, start=1):
-            label = pg.TextItem(str(order), color="k", anchor=(-0.3, 1.1))
+            label = pg.TextItem(str(order), color="k", anchor=(-0.7, 0.5))   # right of it
             label.setPos(float(excitation[k]), float(emission[k]))
             self.grid_plot.addItem(label)
             self.order_labels.append(label)

@@ -19,6 +19,7 @@ from devices.workflows.brrdf import BIN_CHOICES, DEFAULT_RESOLUTION, BrrdfSettin
 RESOLUTIONS = ((64, 48), (160, 120), (320, 240))
 #: Turntable steps (seed §4.5): 5° for a specular sample, 10° without a sharp highlight.
 ANGLE_STEPS = (("5° (specular)", 5.0), ("10°", 10.0))
+AS_TYPED = "as typed"
 N_PAIRS = 170
 
 
@@ -63,7 +64,9 @@ class SamplePage(QWidget):
         self.step_combo = QComboBox()
         for text, _ in ANGLE_STEPS:
             self.step_combo.addItem(text)
+        self.step_combo.addItem(AS_TYPED)
         self.step_combo.activated.connect(self._step_chosen)
+        self.angles_edit.textChanged.connect(self._show_step)
         self.keys_edit = QLineEdit("0,70,150")
         self.pairs_radio = QRadioButton("Pairs:")
         self.target_radio = QRadioButton("Target error:")
@@ -102,15 +105,20 @@ class SamplePage(QWidget):
 
     def _sample_box(self) -> QGroupBox:
         box = QGroupBox("Sample")
-        form = QFormLayout(box)
+        form = QFormLayout()
         row = QHBoxLayout()
         row.addWidget(self.material_combo, 1)
         row.addWidget(self.file_button)
         form.addRow("Material:", row)
-        form.addRow(self.material_label)
-        form.addRow("Image (virtual):", self.resolution_combo)
-        form.addRow("Noise seed:", self.seed_spin)
-        form.addRow(self.preview_button)
+        virtual = QFormLayout()
+        virtual.addRow("Image (virtual):", self.resolution_combo)
+        virtual.addRow("Noise seed:", self.seed_spin)
+        column = QVBoxLayout(box)
+        column.addLayout(form)
+        column.addWidget(self.material_label)     # wraps: outside the form, it gets its height
+        column.addLayout(virtual)
+        column.addWidget(self.preview_button)
+        column.addStretch(1)
         return box
 
     def _angles_box(self) -> QGroupBox:
@@ -142,8 +150,23 @@ class SamplePage(QWidget):
         grid.setRowStretch(7, 1)
         return box
 
+    def _show_step(self, text: str) -> None:
+        """The step combo says the typed angles' step (or "as typed")."""
+        parts = text.split(":")
+        index = len(ANGLE_STEPS)
+        try:
+            step = float(parts[2]) if len(parts) == 3 else None
+        except ValueError:
+            step = None
+        for number, (_, value) in enumerate(ANGLE_STEPS):
+            if step is not None and abs(step - value) < 1e-9:
+                index = number
+        self.step_combo.setCurrentIndex(index)
+
     def _step_chosen(self, index: int) -> None:
         """Rewrite the angles with the chosen step, keeping their first and last."""
+        if index >= len(ANGLE_STEPS):
+            return
         step = ANGLE_STEPS[index][1]
         text = self.angles_edit.text().strip()
         start, stop = "0", "150"
@@ -234,6 +257,8 @@ class EstimatePage(QWidget):
         error = data["predicted_error"]
         self.labels["error"].setText("—" if error is None or not math.isfinite(error) else
                                      f"{error:.4f} (relative RMS at the key angles)")
-        self.note.setText("The measurement's own estimate follows its spectral calibration."
-                          if not estimated else "A dry run of the measurement's plan: its "
-                          "exposures come from the calibration's nominal response.")
+        self.note.setText("A dry run of the measurement's plan (after its spectral "
+                          "calibration): the exposures come from the calibration's nominal "
+                          "response, the pairs from the key angles once measured."
+                          if estimated else "The whole adaptive plan, run in memory on a "
+                          "virtual goniometer: its captures and the time model's hours.")

@@ -76,14 +76,22 @@ class ReconstructionPage(QWidget):
         export.addWidget(QLabel("θ_o,θ_i,φ_d (°):"))
         export.addWidget(self.export_angles)
         export.addWidget(self.export_button)
-        export.addWidget(self.reconstruct_button)
         export.addStretch(1)
-        layout = QVBoxLayout(self)
-        layout.addLayout(choose)
-        layout.addWidget(self.figures)
-        layout.addWidget(self.images, 1)
-        layout.addLayout(export)
-        layout.addWidget(self.table_label)
+        export.addWidget(self.reconstruct_button)
+        left = QVBoxLayout()
+        left.addLayout(choose)
+        left.addWidget(self.images, 1)
+        left.addLayout(export)
+        side = QVBoxLayout()
+        side.addWidget(self.figures)
+        side.addWidget(self.table_label)
+        side.addStretch(1)
+        figures = QWidget()
+        figures.setLayout(side)
+        figures.setMinimumWidth(280)
+        layout = QHBoxLayout(self)
+        layout.addLayout(left, 3)
+        layout.addWidget(figures, 2)
         self.comparison = None
         self.figures.setText("No reconstruction yet: it follows a complete measurement (or "
                              "open a session).")
@@ -116,18 +124,24 @@ class ReconstructionPage(QWidget):
             truth = result.ground_truth
             if truth is not None:
                 lines.append(
-                    "<b>ground truth</b> at the non-key angles: relative RMS <b>"
+                    "<b>ground truth</b> at the non-key angles (bin means): relative RMS <b>"
                     f"{truth.relative_rms_error:.4f}</b>, outside the highlight <b>"
                     f"{truth.relative_rms_error_diffuse:.4f}</b>; PSNR highlight "
                     f"{_db(truth.psnr_highlight_db)}, rest {_db(truth.psnr_rest_db)}")
+                pixel = getattr(truth, "per_pixel", None)
+                if pixel:
+                    lines.append(f"per pixel: relative RMS {pixel['relative_rms_error']:.4f}, "
+                                 "outside the highlight "
+                                 f"{pixel['relative_rms_error_diffuse']:.4f}")
             if outcome.reciprocity is not None:
-                lines.append(f"reciprocity: relative RMS asymmetry "
+                lines.append(f"reciprocity (outside the highlight): relative RMS asymmetry "
                              f"{outcome.reciprocity.relative_rms_asymmetry:.4f} "
                              "(meaningful for a non-fluorescent sample)")
         if comparison is not None and comparison.relative_rms_error is not None:
-            lines.append(f"the table at β = {comparison.beta_deg:g}° against the truth: "
-                         f"relative RMS {comparison.relative_rms_error:.4f} (all pairs, "
-                         "binning included)")
+            lines.append(f"the table at β = {comparison.beta_deg:g}°, pixel by pixel, against "
+                         f"the truth: relative RMS {comparison.relative_rms_error:.4f}, outside "
+                         f"the highlight {comparison.relative_rms_error_diffuse:.4f} (binning "
+                         "included)")
         elif comparison is not None:
             lines.append("no ground truth: the session was not simulated")
         self.figures.setText("<br>".join(lines) or "—")
@@ -161,7 +175,8 @@ def _db(value) -> str:
 
 
 class PreviewsPage(QWidget):
-    """A grid of sphere images: illuminants down, representations across, ΔE2000 under each."""
+    """A grid of sphere images: illuminants down, representations across, each image's ΔE2000
+    to the bispectral one beside it (beside, not below: the rows keep the height)."""
 
     def __init__(self):
         from processing.brrdf.render import PREVIEW_ILLUMINANTS, REPRESENTATIONS
@@ -173,23 +188,29 @@ class PreviewsPage(QWidget):
         self.grid.setBackground("w")
         self.items: dict[tuple[str, str], pg.ImageItem] = {}
         self.labels: dict[tuple[str, str], pg.LabelItem] = {}
+        layout = self.grid.ci.layout
         for column, name in enumerate(REPRESENTATIONS):
-            self.grid.addLabel(REPRESENTATION_TITLES[name], row=0, col=column + 1, size="8pt")
+            self.grid.addLabel(REPRESENTATION_TITLES[name], row=0, col=2 * column + 1,
+                               colspan=2, size="8pt")
         for row, light in enumerate(PREVIEW_ILLUMINANTS):
-            self.grid.addLabel(ILLUMINANT_TITLES.get(light, light), row=2 * row + 1, col=0,
-                               rowspan=2, angle=-90, size="8pt")
+            # horizontal: a rotated name would make its row as tall as the name is long
+            self.grid.addLabel(ILLUMINANT_TITLES.get(light, light), row=row + 1, col=0,
+                               size="8pt")
+            layout.setRowStretchFactor(row + 1, 1)
             for column, name in enumerate(REPRESENTATIONS):
-                view = self.grid.addViewBox(row=2 * row + 1, col=column + 1, lockAspect=True,
+                view = self.grid.addViewBox(row=row + 1, col=2 * column + 1, lockAspect=True,
                                             invertY=True, enableMouse=False)
                 view.setMenuEnabled(False)
                 item = pg.ImageItem(axisOrder="row-major")
                 view.addItem(item)
                 self.items[light, name] = item
-                self.labels[light, name] = self.grid.addLabel("", row=2 * row + 2,
-                                                              col=column + 1, size="7pt")
-        layout = QVBoxLayout(self)
-        layout.addWidget(self.caption)
-        layout.addWidget(self.grid, 1)
+                label = self.grid.addLabel("", row=row + 1, col=2 * column + 2, size="7pt",
+                                           justify="left")
+                label.setFixedWidth(58)
+                self.labels[light, name] = label
+        box = QVBoxLayout(self)
+        box.addWidget(self.caption)
+        box.addWidget(self.grid, 1)
         self.previews = None
 
     def show_previews(self, previews) -> None:
@@ -204,11 +225,11 @@ class PreviewsPage(QWidget):
             item.setImage(image, autoLevels=False, levels=(0, 255))
             error = previews.delta_e[key]
             self.labels[key].setText("reference" if key[1] == "bispectral" else
-                                     f"ΔE {error['mean']:.2f} (p95 {error['p95']:.1f})",
+                                     f"ΔE {error['mean']:.2f}<br>p95 {error['p95']:.1f}",
                                      size="7pt")
-        self.caption.setText(f"Previews of {html.escape(previews.source)}: the sample sphere "
-                             "(β = 45°) under each light in each representation; ΔE2000 to the "
-                             "bispectral rendering, mean and 95th percentile over the sphere.")
+        self.caption.setText(f"Previews of {html.escape(previews.source)} at β = 45°; beside "
+                             "each: ΔE2000 to the bispectral rendering (mean, 95th percentile "
+                             "over the sphere).")
 
     def delta_e_text(self, light: str, representation: str) -> str:
         item = self.labels.get((light, representation))

@@ -3,7 +3,9 @@ each key angle, then the chosen pairs at the other angles. It only draws a
 `devices.workflows.brrdf.RunProgress` the tab's timer pulls from the model."""
 from __future__ import annotations
 
-from PySide6.QtCore import Qt
+import math
+
+import numpy as np
 from PySide6.QtWidgets import (QFormLayout, QGroupBox, QHBoxLayout, QLabel, QProgressBar,
                                QVBoxLayout, QWidget)
 
@@ -17,14 +19,14 @@ class RunPage(QWidget):
         super().__init__()
         self.view = LiveImageView()
         self.view.setMinimumSize(200, 150)
+        self.view.frame_shown.connect(self._frame_shown)
+        self.view.setToolTip("the newest frame of the measurement, its brightness scaled to "
+                             "itself (an exposure series spans 1 ms … 16 s)")
         self.phase_label = QLabel("no measurement yet: press Measure")
         self.phase_label.setWordWrap(True)
         self.step_label = QLabel("")
         self.step_label.setWordWrap(True)
-        self.session_label = QLabel("")
-        self.session_label.setWordWrap(True)
-        self.session_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
-        self.keys_box = QGroupBox("Key angles: every pair")
+        self.keys_box = QGroupBox("Key angles")
         self.keys_form = QFormLayout(self.keys_box)
         self.sparse_bar = QProgressBar()
         self.sparse_bar.setFormat("%v of %m captures")
@@ -33,7 +35,7 @@ class RunPage(QWidget):
         self.pairs_label = QLabel("")
         self.pairs_label.setWordWrap(True)
         self.key_bars: dict[float, QProgressBar] = {}
-        sparse_box = QGroupBox("Other angles: the chosen pairs")
+        sparse_box = QGroupBox("Other angles")
         sparse_layout = QVBoxLayout(sparse_box)
         sparse_layout.addWidget(self.sparse_bar)
         sparse_layout.addWidget(self.pairs_label)
@@ -42,7 +44,6 @@ class RunPage(QWidget):
         column.addWidget(self.keys_box)
         column.addWidget(sparse_box)
         column.addWidget(self.step_label)
-        column.addWidget(self.session_label)
         column.addStretch(1)
         side = QWidget()
         side.setLayout(column)
@@ -50,6 +51,30 @@ class RunPage(QWidget):
         layout = QHBoxLayout(self)
         layout.addWidget(self.view, 3)
         layout.addWidget(side, 2)
+
+    def _frame_shown(self, index: int) -> None:
+        """Scale the frame's brightness to itself (an HDR series spans 1 ms … 16 s: fixed
+        levels would show most frames black) and say what it is of."""
+        source = self.view.source
+        _, frame = source.get() if source is not None else (index, None)
+        if frame is None:
+            return
+        image = np.asarray(frame.image)
+        extra = getattr(frame.meta, "extra", None) or {}
+        black = float(extra.get("black_level_dn", 0.0))
+        top = float(np.percentile(image[::2, ::2], 99.5)) if image.size else black
+        self.view.image_item.setLevels((black, max(top, black + 8.0)))
+        parts = []
+        if extra.get("beta_rad") is not None:
+            parts.append(f"β {math.degrees(extra['beta_rad']):.0f}°")
+        if extra.get("emission_nm") is not None:
+            parts.append(f"λ_o {extra['emission_nm']:g}")
+        if extra.get("excitation_nm") is not None:
+            parts.append(f"λ_i {extra['excitation_nm']:g} nm")
+        if extra.get("source"):
+            parts.append(str(extra["source"]))
+        parts.append(f"{frame.meta.exposure_s:g} s")
+        self.view.caption.setText(f"frame {index}: " + ", ".join(parts))
 
     def _key_bars_for(self, keys: tuple[float, ...]) -> None:
         if tuple(self.key_bars) == keys:

@@ -191,7 +191,8 @@ class BrrdfTab(WorkflowTab):
     # showing the model ---------------------------------------------------------------------------
     def _show_devices(self) -> None:
         source = self.model.device_source()
-        self.devices_label.setText(f"Measurements run on {source.text}.")
+        self.devices_label.setText(f"Measurements run on {source.short}.")
+        self.devices_label.setToolTip(source.text)
 
     def _show_state(self, state: BrrdfState) -> None:
         model = self.model
@@ -216,8 +217,6 @@ class BrrdfTab(WorkflowTab):
                                           and model.outcome is not None)
         if state in (BrrdfState.CALIBRATING, BrrdfState.MEASURING):
             self.pages.setCurrentWidget(self.run_page)
-        if model.session is not None:
-            self.run_page.session_label.setText(f"session: {model.session}")
         self._show_devices()
         self.state_shown.emit(state.value)
 
