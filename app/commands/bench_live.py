@@ -119,9 +119,11 @@ def _run(session: Path, fps: float, frames: int, work: Path) -> dict:
     window.show()
     loop = QEventLoop()
 
-    def wait_idle(timeout_s: float) -> None:
+    def wait_idle(timeout_s: float, until=lambda: True) -> None:
+        """Run the event loop while tasks are active or ``until()`` is false, at most
+        ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
-        while context.tasks.active and time.monotonic() < deadline:
+        while (context.tasks.active or not until()) and time.monotonic() < deadline:
             QTimer.singleShot(20, loop.quit)
             loop.exec()
 
@@ -156,7 +158,8 @@ def _run(session: Path, fps: float, frames: int, work: Path) -> dict:
         elapsed = time.monotonic() - started
         if job.running:
             raise CommandError(f"the sweep did not finish within {elapsed:.0f} s")
-        wait_idle(30.0)
+        # The last frames' detection follows the sweep (a few frames behind on a busy machine).
+        wait_idle(60.0, until=lambda: model.state is not SpaceTimeState.FINISHING)
         if job.state != "done":
             raise CommandError(f"the sweep ended {job.state}: {job.error}")
         if model.state is not SpaceTimeState.READY:

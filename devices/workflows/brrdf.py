@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from devices.acquisition import Acquisition, resume_session, start_session
+from devices.errors import DeviceError
 from devices.manager import DeviceManager
 from devices.plans.steps import Capture, Decision, PlanAborted
 from devices.workflows.brrdf_results import (TABLE_NAME, KeyProgress, ReconstructionOutcome,
@@ -182,7 +183,12 @@ def checked_material(spec: str):
     from processing.brrdf.materials import load_material
 
     material = load_material(spec)
-    material.pair_terms(default_grid())
+    try:
+        material.pair_terms(default_grid())
+    except BrrdfError as exc:           # "material X: X (diffuse): covers …" → "spec: covers …"
+        text = str(exc)
+        reason = text[text.index("covers"):] if "covers" in text else text.rsplit(": ", 1)[-1]
+        raise BrrdfError(f"{spec}: {reason}") from None
     return material
 
 
@@ -290,8 +296,7 @@ class BrrdfWorkflow:
     ``progress(fraction, text)``, ``material_changed(info)``, ``estimated(estimate, source)``,
     ``pairs_decided(decision)`` (the plan chose its pairs, during the run), ``pca_ready(view)``,
     ``reconstructed(outcome)``, ``compared(comparison)``, ``previews_ready(previews)``,
-    ``exported(path)``, ``source_changed()`` (the live image's frame source changed),
-    ``devices_changed(source)``.
+    ``exported(path)``, ``source_changed()`` (the live image's frame source changed).
     """
 
     def __init__(self, studio: StudioState, jobs: Jobs, *, sessions_root: str | None = None,
@@ -455,13 +460,26 @@ class BrrdfWorkflow:
             return
         material, seed = self.settings.material, int(self.settings.seed)
 
-        def from_prior():
+        runners: list = []
+        steps = ("the Spectralon on a small virtual goniometer", "the adaptive plan on the prior")
+
+        def from_prior(control):
             from devices.workflows.brrdf_measurement import plan_with_prior
 
-            checked_material(material)          # a clean one-line reason for a bad file
-            return plan_with_prior(material, options, seed=seed)
+            def keep(runner) -> None:
+                runners.append(runner)
+                control.progress(None, f"estimating: {steps[min(len(runners), 2) - 1]}")
+                if control.cancelled:
+                    runner.cancel()
 
-        def from_session():
+            checked_material(material)          # a clean one-line reason for a bad file
+            try:
+                return plan_with_prior(material, options, seed=seed, on_runner=keep)
+            except RuntimeError:
+                control.raise_if_cancelled()
+                raise
+
+        def from_session(control):
             from devices.workflows.brrdf_measurement import plan_from_key_session
             from processing.io.session import open_session
 
@@ -484,7 +502,9 @@ class BrrdfWorkflow:
         self._set_state(BrrdfState.PLANNING)
         self._say(f"estimating the plan ({source}) …")
         self.jobs.submit(from_prior if key_session is None else from_session,
-                         name="BRRDF: estimate the plan", on_done=done,
+                         name="BRRDF: estimate the plan", with_control=True, on_done=done,
+                         cancel_hook=lambda: [runner.cancel() for runner in runners],
+                         on_progress=self._forward_progress,
                          on_error=lambda exc: self._fail(
                              _one_line(exc, "estimate"), previous, stage="estimate"),
                          on_cancelled=lambda: self._fail("estimate cancelled", previous,
@@ -510,7 +530,7 @@ class BrrdfWorkflow:
         runner: dict[str, Any] = {}
 
         def prepare(control) -> Prepared:
-            return self._prepare(control, source, mapping, options, runner)
+            return self._prepare(control, source, settings.material, mapping, options, runner)
 
         def cancel_calibration() -> None:
             if "runner" in runner:
@@ -530,21 +550,22 @@ class BrrdfWorkflow:
                          on_progress=self._forward_progress, cancel_hook=cancel_calibration,
                          report_errors=False)
 
-    def _prepare(self, control, source: DeviceSource, mapping, options, runner) -> Prepared:
+    def _prepare(self, control, source: DeviceSource, sample: str, mapping, options, runner
+                 ) -> Prepared:
         """On a worker: devices, the Spectralon, the session (ground truth on the virtual
         goniometer) — the steps of ``simulate brrdf``."""
         from devices.workflows.brrdf_measurement import (goniometer_params, measurement_spec,
                                                          run_spectral_calibration)
         from processing.brrdf.ground_truth import ground_truth_attributes, write_ground_truth
 
-        checked_material(self.settings.material)
+        checked_material(sample)
         manager = self._own_manager(mapping) if source.own else self.studio.manager
         try:
             devices = self._devices(manager)
             camera = devices["camera"]
             virtual = VIRTUAL_GONIOMETER in capabilities(camera)
             if virtual and not source.own:
-                camera.mount_material(self.settings.material)
+                camera.mount_material(sample)
             base = goniometer_params(camera)
 
             def keep(runner_) -> None:
@@ -604,7 +625,14 @@ class BrrdfWorkflow:
             reader = open_session(acquisition.path)
             stored, decision = key_progress(reader.frame_records), reader.plan.get("pca")
         self._progress = MeasurementProgress(params, default_grid().n_pairs, stored, decision)
-        run = PlanRun(manager, acquisition, on_step=self._progress.on_step)
+        try:
+            run = PlanRun(manager, acquisition, on_step=self._progress.on_step)
+        except DeviceError as exc:                 # a device went away since it was prepared
+            acquisition.close()
+            if prepared.own:
+                manager.close_all()
+            self._interrupted("not started", _one_line(exc, "devices"))
+            return
         self._run = run
         self.frame_source = run.latest_frame
         self.source_changed.emit()

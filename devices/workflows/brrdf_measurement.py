@@ -138,10 +138,14 @@ def _estimate(params: dict[str, Any], steps: list[Step], decision: dict[str, Any
 
 
 def plan_with_prior(material: str, options: dict[str, Any], *,
-                    resolution: tuple[int, int] = PRIOR_RESOLUTION, seed: int = 0
-                    ) -> PlanEstimate:
+                    resolution: tuple[int, int] = PRIOR_RESOLUTION, seed: int = 0,
+                    on_runner=None) -> PlanEstimate:
     """Run the whole ``brrdf`` plan (``options``: its parameters besides the calibration and the
-    camera's) on a small virtual goniometer holding ``material``, in memory."""
+    camera's) on a small virtual goniometer holding ``material``, in memory.
+
+    ``on_runner(runner)`` gets each runner (the calibration's, the plan's) before it runs, to
+    cancel it from elsewhere; a cancelled estimate raises `RuntimeError`.
+    """
     import tomllib
 
     from devices.manager import DeviceManager
@@ -165,13 +169,18 @@ def plan_with_prior(material: str, options: dict[str, Any], *,
                 raise ValueError(f"the virtual goniometer's {role} did not connect: {slot.error}")
         devices = manager.devices()
         base = goniometer_params(devices["camera"])
-        calibration = run_spectral_calibration(devices, base)
+        calibration = run_spectral_calibration(devices, base, on_runner=on_runner)
         spec = normalize_spec({"name": "brrdf", "params": {**options, **base,
                                                            "calibration": calibration}})
         steps: list[Step] = []
         sink = MemorySink()
-        PlanRunner(devices, sink).run(make_plan(spec), on_event=lambda e: steps.append(e.step)
-                                      if isinstance(e, StepStarted) else None)
+        runner = PlanRunner(devices, sink)
+        if on_runner is not None:
+            on_runner(runner)
+        outcome = runner.run(make_plan(spec), on_event=lambda e: steps.append(e.step)
+                             if isinstance(e, StepStarted) else None)
+        if not outcome.completed:
+            raise RuntimeError("the estimate was cancelled")
     finally:
         manager.close_all()
     return _estimate(spec.params, steps, sink.decisions["pca"], False)

@@ -65,7 +65,8 @@ def read_mesh_arrays(path: str | Path, error: type[Exception]) -> tuple[np.ndarr
 
 def _checked(points: np.ndarray, polygons: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Points as float64, polygons (arrays of vertex indices) as triangle fans, checked."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(invalid="ignore"):       # a signalling NaN casts quietly; refused below
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         raise _Refusal("the mesh has no vertices")
     if not np.isfinite(points).all():

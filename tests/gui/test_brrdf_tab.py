@@ -20,8 +20,8 @@ def small_plan(tab: BrrdfTab) -> None:
     page = tab.sample_page
     page.angles_edit.setText("0:150:30")
     page.keys_edit.setText("0,60,150")
-    page.resolution_combo.setCurrentIndex(page.resolution_combo.findData((64, 48)))
-    page.bins_combo.setCurrentIndex(page.bins_combo.findData(16))
+    page.choose_resolution((64, 48))
+    page.choose_bins(16)
 
 
 def brrdf_tab(window) -> BrrdfTab:
@@ -55,7 +55,9 @@ def test_the_tab_plans_measures_and_shows_the_reconstruction_and_previews(qtbot,
     assert "virtual goniometer's own devices" in tab.devices_label.text()
     small_plan(tab)
     qtbot.mouseClick(tab.estimate_button, Qt.LeftButton)
-    qtbot.waitUntil(lambda: tab.model.state is BrrdfState.PLANNED, timeout=TIMEOUT_MS)
+    assert tab.model.state is BrrdfState.PLANNING, tab.status.text()
+    qtbot.waitUntil(lambda: tab.model.state is not BrrdfState.PLANNING, timeout=TIMEOUT_MS)
+    assert tab.model.state is BrrdfState.PLANNED, tab.status.text()
     page = tab.estimate_page
     assert tab.pages.currentWidget() is page
     # 3 key angles × 170 pairs + 3 other angles × 5 pairs, of 6 × 170
@@ -121,9 +123,9 @@ def test_bad_input_gives_one_line_and_leaves_the_tab_usable(qtbot, make_studio, 
     tab.model.open_session(tmp_path)                       # not a session
     qtbot.waitUntil(lambda: "not" in tab.status.text() and str(tmp_path) in tab.status.text(),
                     timeout=30000)
-    tab.sample_page.keys_edit.setText("0,45")              # 45° is not among the angles
+    tab.sample_page.keys_edit.setText("0,47")              # 47° is not among the angles
     qtbot.mouseClick(tab.estimate_button, Qt.LeftButton)
-    assert "45° are not among the angles" in tab.status.text()
+    assert "47° are not among the angles" in tab.status.text()
     for button in (tab.estimate_button, tab.measure_button, tab.open_button):
         assert button.isEnabled()
     assert tab.model.state is BrrdfState.SETUP

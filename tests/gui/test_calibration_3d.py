@@ -16,13 +16,17 @@ def test_results_page_draws_rays_and_sheets_in_3d(qtbot, rig_studio):  # noqa: F
     tab.mount_target()
     qtbot.waitUntil(lambda: "mounted" in tab.status.text(), timeout=10000)
     tab.stack.setCurrentIndex(1)
-    tab.capture_button.click()
-    qtbot.waitUntil(lambda: tab._report is not None, timeout=120000)
+    tab.capture_page.capture_button.click()
+    qtbot.waitUntil(lambda: tab.model.report is not None, timeout=120000)
     rig_studio.resize(1500, 1000)
     tab.show_3d()
-    qtbot.waitExposed(tab.view3d)
-    tab.view3d.render()
-    image = np.asarray(tab.view3d.screenshot(return_img=True))[..., :3].astype(int)
+    view = tab.volume_view                     # the 3D view builds in the background
+    qtbot.waitUntil(lambda: view.interactor is not None and
+                    view._shown is tab.model.fit.calibration, timeout=60000)
+    assert "sample rays" in view.label.text()
+    qtbot.waitExposed(view.interactor)
+    view.interactor.render()
+    image = np.asarray(view.interactor.screenshot(return_img=True))[..., :3].astype(int)
     background = np.array([0x20, 0x20, 0x20])
     drawn = np.abs(image - background).sum(axis=-1) > 60
     assert drawn.mean() > 0.01, "nothing drawn in the 3D view"

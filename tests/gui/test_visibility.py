@@ -4,7 +4,8 @@ capture (live), results (after a fit, with each plot page and the 3D view), vali
 and after a validation scan) — every visible button, input and label with text lies fully
 inside what the window shows (`tests.gui.visibility.hidden_controls`).
 
-Two kinds of scroll area may scroll vertically: the task panel's list of tasks, and the
+The BRRDF tab is checked page by page, before and after a small measurement. Two kinds of
+scroll area may scroll vertically: the task panel's list of tasks, and the
 space-time tab's column of detection parameters (a long form beside the views); their
 controls must still never be cut sideways. The notification list's message column is elided
 by design (the full message is in the details pane beside it and in the row's tooltip).
@@ -229,6 +230,32 @@ def test_the_results_page_keeps_its_controls_in_view_with_the_3d_view(qtbot, wiz
                             f" (page {tab.results_page.volume_page.height()} px high)")
     for button in (tab.results_page.accept_button, tab.results_page.reject_button):
         assert button.isEnabled()
+    assert_all_in_view(problems)
+
+
+# --- the BRRDF tab --------------------------------------------------------------------------------
+
+def test_every_page_of_the_brrdf_tab_shows_its_controls(qtbot, make_studio):
+    """Each page before anything is measured, and again after a small measurement on the
+    virtual goniometer: live image and progress, PCA maps, pairs, reconstruction, previews."""
+    from tests.gui.test_brrdf_tab import measure_small
+
+    window = make_studio(tab=2)
+    tab = tab_of(window, "brrdf")
+    problems = []
+
+    def check_pages(when: str) -> None:
+        for index in range(tab.pages.count()):
+            tab.pages.setCurrentIndex(index)
+            name = tab.pages.tabText(index).replace("&&", "&")
+            for size in SIZES:
+                problems.extend(problems_at(qtbot, window, size,
+                                            f"BRRDF tab, page {name!r}, {when}"))
+
+    check_pages("nothing measured")
+    measure_small(qtbot, window)
+    assert tab.model.previews is not None and tab.model.comparison is not None
+    check_pages("after a measurement")
     assert_all_in_view(problems)
 
 

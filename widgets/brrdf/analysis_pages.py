@@ -57,6 +57,7 @@ class PcaPage(QWidget):
                                           interactive=False, width=12)
         self.colour_bar.setImageItem(self.map_images)
         self.maps.addItem(self.colour_bar, row=0, col=COLUMNS, rowspan=2)
+        keep_labels_inside(self.colour_bar)
         self.energy_plot = pg.PlotWidget(title="residual energy")
         self.energy_plot.setBackground("w")
         self.energy_plot.setLogMode(y=True)
@@ -106,6 +107,13 @@ class PcaPage(QWidget):
         self.caption.setText(f"PCA of {view.samples} key-angle samples ({domain}); the plan "
                              f"keeps {view.components} components. Heat maps: λ_i across, "
                              "λ_o up (nm); blank where λ_o < λ_i (right of the diagonal).")
+
+
+def keep_labels_inside(bar: pg.ColorBarItem) -> None:
+    """A colour bar beside the maps, not inside a plot: its axes must not draw (nor claim)
+    labels past the bar's ends, where the view ends too."""
+    for name in ("left", "right"):
+        bar.getAxis(name).setStyle(hideOverlappingLabels=True)
 
 
 def _small_font():

@@ -54,7 +54,7 @@ class SamplePage(QWidget):
         self.material_label = wrapped()
         self.resolution_combo = QComboBox()
         for width, height in RESOLUTIONS:
-            self.resolution_combo.addItem(f"{width} × {height}", (width, height))
+            self.resolution_combo.addItem(f"{width} × {height}")
         self.resolution_combo.setCurrentIndex(RESOLUTIONS.index(DEFAULT_RESOLUTION))
         self.seed_spin = QSpinBox()
         self.seed_spin.setRange(0, 2 ** 31 - 1)
@@ -96,7 +96,7 @@ class SamplePage(QWidget):
         self.bins_combo = QComboBox()
         for bins in BIN_CHOICES:
             self.bins_combo.addItem(f"{bins}³" + (" (quick look)" if bins < 32 else
-                                                  " (specular)" if bins > 32 else ""), bins)
+                                                  " (specular)" if bins > 32 else ""))
         self.bins_combo.setCurrentIndex(BIN_CHOICES.index(32))
         layout = QHBoxLayout(self)
         layout.addWidget(self._sample_box(), 1)
@@ -199,9 +199,15 @@ class SamplePage(QWidget):
         settings.saturate = self.saturate_check.isChecked()
         settings.mask_highlight_deg = self.mask_spin.value()
         settings.oversample = self.oversample_spin.value()
-        settings.resolution = tuple(self.resolution_combo.currentData())
+        settings.resolution = RESOLUTIONS[max(self.resolution_combo.currentIndex(), 0)]
         settings.seed = self.seed_spin.value()
-        settings.bins = int(self.bins_combo.currentData())
+        settings.bins = BIN_CHOICES[max(self.bins_combo.currentIndex(), 0)]
+
+    def choose_resolution(self, resolution: tuple[int, int]) -> None:
+        self.resolution_combo.setCurrentIndex(RESOLUTIONS.index(tuple(resolution)))
+
+    def choose_bins(self, bins: int) -> None:
+        self.bins_combo.setCurrentIndex(BIN_CHOICES.index(int(bins)))
 
 
 class EstimatePage(QWidget):

@@ -12,6 +12,8 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QLineEdit, QPushButton,
                                QVBoxLayout, QWidget)
 
+from widgets.brrdf.analysis_pages import keep_labels_inside
+
 IMAGE_TITLES = ("reconstructed f̃", "ground truth f̃", "difference")
 REPRESENTATION_TITLES = {"bispectral": "bispectral", "spectral": "spectral BRDF",
                          "rgbxrgb": "RGB×RGB (integrated)",
@@ -59,6 +61,8 @@ class ReconstructionPage(QWidget):
                                          interactive=False, width=12)
         self.error_bar.setImageItem(self.image_items[2])
         self.images.addItem(self.error_bar, row=1, col=4)
+        for bar in (self.value_bar, self.error_bar):
+            keep_labels_inside(bar)
         self.export_angles = QLineEdit("0,30,180")
         self.export_angles.setToolTip("θ_o, θ_i, φ_d in degrees (θ in 0…90, φ_d in 0…180)")
         self.export_button = QPushButton("Export matrix (BFC/CSV)…")

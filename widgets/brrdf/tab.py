@@ -119,7 +119,7 @@ class BrrdfTab(WorkflowTab):
         model.state_changed.connect(gui(self._show_state))
         model.message.connect(gui(self._say))
         model.failed.connect(gui(self._failed))
-        model.progress.connect(gui(self.run_page.show_step))
+        model.progress.connect(gui(self._progress))
         model.material_changed.connect(gui(sample.show_material))
         model.estimated.connect(gui(self._estimated))
         model.pairs_decided.connect(gui(self._pairs_decided))
@@ -227,10 +227,20 @@ class BrrdfTab(WorkflowTab):
     def _failed(self, stage: str, text: str) -> None:
         self.context.notifier.error(text, source="brrdf")
 
+    def _progress(self, fraction, text: str) -> None:
+        if self.model.state is BrrdfState.PLANNING:
+            self.estimate_page.note.setText(html.escape(text) + " …")
+        else:
+            self.run_page.show_step(fraction, text)
+
     def _pull_progress(self) -> None:
         if self.model.state in (BrrdfState.MEASURING, BrrdfState.INTERRUPTED) or \
                 self.pages.currentWidget() is self.run_page:
             self.run_page.show_progress(self.model.run_progress())
+        if self.pause_button.isChecked() != self.model.paused:   # paused from the task panel
+            self.pause_button.blockSignals(True)
+            self.pause_button.setChecked(self.model.paused)
+            self.pause_button.blockSignals(False)
 
     def _estimated(self, estimate, source: str) -> None:
         from processing.brrdf.grid import default_grid

@@ -128,6 +128,18 @@ def test_the_estimate_on_a_prior_counts_the_plan_and_its_hours(make_model):
     assert 0 < estimate.predicted_error < 0.1
 
 
+def test_an_estimate_cancelled_from_the_task_panel_leaves_the_model_as_it_was(make_model):
+    model, jobs = make_model()
+    failures, estimates = record(model.failed), record(model.estimated)
+    model.start_estimate()
+    job = jobs.jobs[-1]
+    jobs.wait_until(lambda: job.message.startswith("estimating: the adaptive plan"), TIMEOUT_S)
+    job.cancel()                                  # what the task panel's Cancel does
+    wait_idle(model, jobs)
+    assert model.state is BrrdfState.SETUP and not estimates
+    assert failures[-1] == ("estimate", "estimate cancelled")
+
+
 # --- a measurement -------------------------------------------------------------------------------
 
 def test_a_small_measurement_on_the_virtual_goniometer_reconstructs_to_its_ground_truth(
