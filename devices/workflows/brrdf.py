@@ -45,6 +45,7 @@ from devices.workflows.brrdf_results import (TABLE_NAME, KeyProgress, Reconstruc
                                              session_pca)
 from devices.workflows.events import Signal
 from devices.workflows.jobs import Jobs
+from devices.workflows.model import WorkflowModel
 from devices.workflows.plan_run import LatestFrame, PlanRun, plan_job
 from devices.workflows.studio import StudioState, capabilities
 from processing.brrdf.errors import BrrdfError
@@ -75,8 +76,8 @@ class BrrdfState(enum.Enum):
 
 
 #: In these states the model is busy: a new estimate, measurement or reconstruction is refused.
-BUSY = {BrrdfState.PLANNING, BrrdfState.CALIBRATING, BrrdfState.MEASURING,
-        BrrdfState.RECONSTRUCTING, BrrdfState.RENDERING}
+BUSY = frozenset({BrrdfState.PLANNING, BrrdfState.CALIBRATING, BrrdfState.MEASURING,
+                  BrrdfState.RECONSTRUCTING, BrrdfState.RENDERING})
 
 
 class BrrdfSetupError(ValueError):
@@ -288,7 +289,7 @@ class Prepared:
     estimate: Any = None
 
 
-class BrrdfWorkflow:
+class BrrdfWorkflow(WorkflowModel):
     """The BRRDF tab's model: state, decisions and background work (module docstring).
 
     Signals: ``state_changed(state)``, ``message(text, is_error)``, ``failed(stage, text)``
@@ -299,6 +300,9 @@ class BrrdfWorkflow:
     ``exported(path)``, ``source_changed()`` (the live image's frame source changed).
     """
 
+    BUSY_STATES = BUSY
+    INTERRUPTED_STATE = BrrdfState.INTERRUPTED
+
     def __init__(self, studio: StudioState, jobs: Jobs, *, sessions_root: str | None = None,
                  virtual_profile: dict[str, Any] | None = None):
         self.studio = studio
@@ -306,10 +310,7 @@ class BrrdfWorkflow:
         self.sessions_root = sessions_root
         self.virtual_profile = virtual_profile          # the own goniometer's base profile
         self.settings = BrrdfSettings()
-        self.state = BrrdfState.SETUP
-        self.state_changed = Signal("brrdf.state_changed")
-        self.message = Signal("brrdf.message")
-        self.failed = Signal("brrdf.failed")
+        super().__init__("brrdf", BrrdfState.SETUP)
         self.progress = Signal("brrdf.progress")
         self.material_changed = Signal("brrdf.material_changed")
         self.estimated = Signal("brrdf.estimated")
@@ -322,7 +323,6 @@ class BrrdfWorkflow:
         self.source_changed = Signal("brrdf.source_changed")
         self.estimate = None                  # PlanEstimate
         self.estimate_source = ""
-        self.session: Path | None = None
         self.pca = None
         self.outcome: ReconstructionOutcome | None = None
         self.table = None                     # the BrrdfTable shown (measured or opened)
@@ -330,37 +330,9 @@ class BrrdfWorkflow:
         self.comparison = None
         self.previews = None
         self.frame_source: LatestFrame = LatestFrame()
-        self._run: PlanRun | None = None
         self._progress: MeasurementProgress | None = None
 
     # state -------------------------------------------------------------------------------------
-    def _set_state(self, state: BrrdfState) -> None:
-        if state is not self.state:
-            self.state = state
-            self.state_changed.emit(state)
-
-    def _say(self, text: str, error: bool = False) -> None:
-        self.message.emit(text, error)
-
-    def _fail(self, text: str, state: BrrdfState | None = None, *, stage: str = "setup"
-              ) -> None:
-        if state is not None:
-            self._set_state(state)
-        self._say(text, True)
-        self.failed.emit(stage, text)
-
-    @property
-    def busy(self) -> bool:
-        return self.state in BUSY
-
-    @property
-    def can_resume(self) -> bool:
-        return self.state is BrrdfState.INTERRUPTED and self.session is not None
-
-    @property
-    def run(self) -> PlanRun | None:
-        return self._run
-
     def _idle_state(self) -> BrrdfState:
         """Where the model rests when nothing runs: with results, an estimate, or none."""
         if self.table is not None:
@@ -683,8 +655,7 @@ class BrrdfWorkflow:
 
     def cancel(self) -> None:
         """Stop the measurement at its next step (the frames so far stay in the session)."""
-        if self._run is not None and self.state is BrrdfState.MEASURING:
-            self._run.cancel()
+        self._cancel_run(BrrdfState.MEASURING)
 
     def _measured(self, outcome) -> None:
         self._run = None
@@ -706,11 +677,8 @@ class BrrdfWorkflow:
         self._interrupted("failed", _one_line(exc, "measurement"))
 
     def _interrupted(self, how: str, reason: str = "") -> None:
-        self._run = None
-        self._set_state(BrrdfState.INTERRUPTED)
-        detail = f" ({reason})" if reason else ""
-        self._fail(f"measurement {how}{detail}: the captures so far are kept in {self.session}; "
-                   "press Resume to continue it", stage="measurement")
+        self._run_stopped("measurement", how, reason, f"the captures so far are kept in "
+                          f"{self.session}; press Resume to continue it", stage="measurement")
         self._show_session_pca(self.session)
 
     def resume_measurement(self) -> None:

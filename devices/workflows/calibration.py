@@ -27,6 +27,7 @@ import numpy as np
 from devices.acquisition import Acquisition, AcquisitionError, resume_session, start_session
 from devices.workflows.events import Signal
 from devices.workflows.jobs import Jobs
+from devices.workflows.model import WorkflowModel
 from devices.workflows.plan_run import (LatestFrame, PlanRun, activity_text, device_activity,
                                         submit_plan_run)
 from devices.workflows.studio import StudioState, StreamBusy
@@ -53,8 +54,8 @@ class CalibrationState(enum.Enum):
 
 
 #: In these states the wizard is busy: a new capture, fit or validation is refused.
-BUSY = {CalibrationState.MOUNTING, CalibrationState.CAPTURING, CalibrationState.FITTING,
-        CalibrationState.SAVING, CalibrationState.VALIDATING}
+BUSY = frozenset({CalibrationState.MOUNTING, CalibrationState.CAPTURING,
+                  CalibrationState.FITTING, CalibrationState.SAVING, CalibrationState.VALIDATING})
 
 
 class WizardError(ValueError):
@@ -124,7 +125,7 @@ def fit_session_folder(folder: str | Path, target, expected_resolution: tuple[in
     return fit, fit_report(fit, captures)
 
 
-class CalibrationWorkflow:
+class CalibrationWorkflow(WorkflowModel):
     """The wizard's model: state, decisions and background work (see the module docstring).
 
     Signals: ``state_changed(state)``, ``message(text, is_error)``, ``failed(stage, text)``
@@ -132,22 +133,21 @@ class CalibrationWorkflow:
     ``validated(report)``, ``source_changed()`` (the frame source of the view changed).
     """
 
+    BUSY_STATES = BUSY
+    INTERRUPTED_STATE = CalibrationState.INTERRUPTED
+
     def __init__(self, studio: StudioState, jobs: Jobs, *, sessions_root: str | None = None):
         self.studio = studio
         self.jobs = jobs
         self.sessions_root = sessions_root
         self.settings = CaptureSettings()
-        self.state = CalibrationState.SETUP
-        self.state_changed = Signal("calibration.state_changed")
-        self.message = Signal("calibration.message")
+        super().__init__("calibration", CalibrationState.SETUP)
         self.progress = Signal("calibration.progress")
         self.grid_detected = Signal("calibration.grid_detected")
         self.fitted = Signal("calibration.fitted")
         self.saved = Signal("calibration.saved")
         self.validated = Signal("calibration.validated")
         self.source_changed = Signal("calibration.source_changed")
-        self.failed = Signal("calibration.failed")      # (stage, text): what failed, why
-        self.session: Path | None = None          # the capture session (for resume and fit)
         self.target = None                        # TargetDefinition of the capture
         self.fit = None
         self.report: dict[str, Any] | None = None
@@ -158,7 +158,6 @@ class CalibrationWorkflow:
         self.source_generation = 0
         self._live_target = None
         self._live_count = 0
-        self._run: PlanRun | None = None
         self._angles_rad: list[float] = []
         self._detecting = False
         self._last_detected = -1
@@ -166,36 +165,9 @@ class CalibrationWorkflow:
         studio.streams.taken.connect(self._stream_taken)
 
     # state -------------------------------------------------------------------------------------
-    def _set_state(self, state: CalibrationState) -> None:
-        if state is not self.state:
-            self.state = state
-            self.state_changed.emit(state)
-
-    def _say(self, text: str, error: bool = False) -> None:
-        self.message.emit(text, error)
-
-    def _fail(self, text: str, state: CalibrationState | None = None, *,
-              stage: str = "setup") -> None:
-        if state is not None:
-            self._set_state(state)
-        self._say(text, True)
-        self.failed.emit(stage, text)
-
-    @property
-    def busy(self) -> bool:
-        return self.state in BUSY
-
     @property
     def live_running(self) -> bool:
         return self.studio.streams.live_owner() == OWNER
-
-    @property
-    def can_resume(self) -> bool:
-        return self.state is CalibrationState.INTERRUPTED and self.session is not None
-
-    @property
-    def run(self) -> PlanRun | None:
-        return self._run
 
     def waiting_text(self) -> str | None:
         """What the capture page's image waits for, or ``None`` (its timer asks; any thread):
@@ -444,8 +416,7 @@ class CalibrationWorkflow:
         return run
 
     def cancel_capture(self) -> None:
-        if self._run is not None and self.state is CalibrationState.CAPTURING:
-            self._run.cancel()
+        self._cancel_run(CalibrationState.CAPTURING)
 
     def _capture_done(self, outcome) -> None:
         self._run = None
@@ -465,11 +436,9 @@ class CalibrationWorkflow:
         self._capture_stopped("failed", f"{type(exc).__name__}: {exc}")
 
     def _capture_stopped(self, how: str, reason: str = "") -> None:
-        self._run = None
-        self._set_state(CalibrationState.INTERRUPTED)
-        detail = f" ({reason})" if reason else ""
-        self._fail(f"capture {how}{detail}: frames so far are kept in {self.session}; press "
-                   "Resume to continue it, or Capture to start again", stage="capture")
+        self._run_stopped("capture", how, reason, f"frames so far are kept in {self.session}; "
+                          "press Resume to continue it, or Capture to start again",
+                          stage="capture")
 
     def _ground_truth(self, params: dict[str, Any]) -> dict[str, Any] | None:
         scene = self.studio.virtual_rig
