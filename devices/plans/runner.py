@@ -39,15 +39,17 @@ log = logging.getLogger(__name__)
 # --- events -------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class StepStarted:
+class _StepEvent:
     index: int
     step: Step
 
 
-@dataclass(frozen=True)
-class StepFinished:
-    index: int
-    step: Step
+class StepStarted(_StepEvent):
+    """Step ``index`` begins."""
+
+
+class StepFinished(_StepEvent):
+    """Step ``index`` is done."""
 
 
 @dataclass(frozen=True)
@@ -64,13 +66,16 @@ class FrameCaptured:
 
 
 @dataclass(frozen=True)
-class Paused:
-    step_index: int     # the step that runs next on resume
+class _PauseEvent:
+    step_index: int     # the step that runs next
 
 
-@dataclass(frozen=True)
-class Resumed:
-    step_index: int
+class Paused(_PauseEvent):
+    """The run stopped before step ``step_index`` (it runs next on resume)."""
+
+
+class Resumed(_PauseEvent):
+    """The run goes on with step ``step_index``."""
 
 
 RunEvent = StepStarted | StepFinished | PlanProgress | FrameCaptured | Paused | Resumed

@@ -20,6 +20,7 @@ nanometres, times seconds.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from collections.abc import Callable, Generator, Iterable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
@@ -30,88 +31,98 @@ FilterRole = Literal["light_filter", "camera_filter"]
 FILTER_ROLES: tuple[str, ...] = ("light_filter", "camera_filter")
 
 
+class PlanStep:
+    """What every step has: its ``kind`` (its name in logs) and the device ``role`` that carries
+    it out (``None``: no device), given as class keywords::
+
+        @dataclass(frozen=True)
+        class SetLaser(PlanStep, kind="set_laser", role="sheet_projector"):
+            on: bool
+
+    A step whose role is one of its fields (`SetFilter`) declares the field instead.
+    """
+
+    kind: ClassVar[str]
+    role: ClassVar[str | None]
+
+    def __init_subclass__(cls, *, kind: str, role: str | None = None, **options: Any) -> None:
+        super().__init_subclass__(**options)
+        cls.kind = kind
+        if "role" not in inspect.get_annotations(cls):
+            cls.role = role
+
+    def _require(self, name: str, ok: bool, requirement: str) -> None:
+        """Refuse field ``name`` unless ``ok``: the error names the step, the field, what it
+        must be and the value it got."""
+        if not ok:
+            raise ValueError(f"{type(self).__name__} {name} must be {requirement}, "
+                             f"got {getattr(self, name)!r}")
+
+
 @dataclass(frozen=True)
-class MoveTurntable:
+class MoveTurntable(PlanStep, kind="move_turntable", role="turntable"):
     """Rotate the turntable to ``angle_rad`` and wait until it arrived."""
 
     angle_rad: float
-    kind: ClassVar[str] = "move_turntable"
-    role: ClassVar[str | None] = "turntable"
 
 
 @dataclass(frozen=True)
-class Home:
+class Home(PlanStep, kind="home", role="turntable"):
     """Home the turntable (its angle becomes 0)."""
 
-    kind: ClassVar[str] = "home"
-    role: ClassVar[str | None] = "turntable"
-
 
 @dataclass(frozen=True)
-class SetSheet:
+class SetSheet(PlanStep, kind="set_sheet", role="sheet_projector"):
     """Point the laser sheet at (fractional) sheet index ``index``."""
 
     index: float
-    kind: ClassVar[str] = "set_sheet"
-    role: ClassVar[str | None] = "sheet_projector"
 
 
 @dataclass(frozen=True)
-class SetLaser:
+class SetLaser(PlanStep, kind="set_laser", role="sheet_projector"):
     """Switch the laser on or off."""
 
     on: bool
-    kind: ClassVar[str] = "set_laser"
-    role: ClassVar[str | None] = "sheet_projector"
 
 
 @dataclass(frozen=True)
-class SetFilter:
+class SetFilter(PlanStep, kind="set_filter"):
     """Tune the light or camera filter (``role``) to ``wavelength_nm`` and wait until it settled."""
 
     role: FilterRole
     wavelength_nm: float
-    kind: ClassVar[str] = "set_filter"
 
     def __post_init__(self) -> None:
-        if self.role not in FILTER_ROLES:
-            raise ValueError(f"SetFilter role must be one of {FILTER_ROLES}, got {self.role!r}")
+        self._require("role", self.role in FILTER_ROLES, f"one of {FILTER_ROLES}")
 
 
 @dataclass(frozen=True)
-class SetLight:
+class SetLight(PlanStep, kind="set_light", role="light_selector"):
     """Select a light source by name (``None``: all off)."""
 
     source: str | None
-    kind: ClassVar[str] = "set_light"
-    role: ClassVar[str | None] = "light_selector"
 
 
 @dataclass(frozen=True)
-class SetExposure:
+class SetExposure(PlanStep, kind="set_exposure", role="camera"):
     """Set the camera exposure time."""
 
     exposure_s: float
-    kind: ClassVar[str] = "set_exposure"
-    role: ClassVar[str | None] = "camera"
 
     def __post_init__(self) -> None:
-        if not self.exposure_s > 0:
-            raise ValueError(f"SetExposure exposure_s must be > 0, got {self.exposure_s!r}")
+        self._require("exposure_s", self.exposure_s > 0, "> 0")
 
 
 @dataclass(frozen=True)
-class Capture:
+class Capture(PlanStep, kind="capture", role="camera"):
     """Snap one frame and store it with ``metadata`` (JSON-able) added to the frame's record."""
 
     label: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)
-    kind: ClassVar[str] = "capture"
-    role: ClassVar[str | None] = "camera"
 
 
 @dataclass(frozen=True)
-class DriveTone:
+class DriveTone(PlanStep, kind="drive_tone", role="audio_out"):
     """Play one sine of ``frequency_hz`` at ``amplitude`` (of full scale) on audio ``channel``.
 
     The other channel is silent; amplitude 0 silences the output (the stream keeps running,
@@ -121,43 +132,32 @@ class DriveTone:
     channel: int
     frequency_hz: float
     amplitude: float
-    kind: ClassVar[str] = "drive_tone"
-    role: ClassVar[str | None] = "audio_out"
 
     def __post_init__(self) -> None:
-        if self.channel not in (0, 1):
-            raise ValueError(f"DriveTone channel must be 0 (left, x) or 1 (right, y), "
-                             f"got {self.channel!r}")
-        if not self.frequency_hz >= 0:
-            raise ValueError(f"DriveTone frequency_hz must be >= 0, got {self.frequency_hz!r}")
-        if not 0 <= self.amplitude <= 1:
-            raise ValueError(f"DriveTone amplitude must be within 0 … 1, got {self.amplitude!r}")
+        self._require("channel", self.channel in (0, 1), "0 (left, x) or 1 (right, y)")
+        self._require("frequency_hz", self.frequency_hz >= 0, ">= 0")
+        self._require("amplitude", 0 <= self.amplitude <= 1, "within 0 … 1")
 
 
 @dataclass(frozen=True)
-class Wait:
+class Wait(PlanStep, kind="wait"):
     """Wait ``seconds`` (settling, dye recovery …); cancel ends the wait at once."""
 
     seconds: float
-    kind: ClassVar[str] = "wait"
-    role: ClassVar[str | None] = None
 
     def __post_init__(self) -> None:
-        if not self.seconds >= 0:
-            raise ValueError(f"Wait seconds must be >= 0, got {self.seconds!r}")
+        self._require("seconds", self.seconds >= 0, ">= 0")
 
 
 @dataclass(frozen=True)
-class Checkpoint:
+class Checkpoint(PlanStep, kind="checkpoint"):
     """A named point of the plan; the runner makes everything stored so far durable here."""
 
     name: str
-    kind: ClassVar[str] = "checkpoint"
-    role: ClassVar[str | None] = None
 
 
 @dataclass(frozen=True)
-class Decision:
+class Decision(PlanStep, kind="decision"):
     """What the plan decided from its measurements (e.g. the sheet range a probe found).
 
     No device acts on it. The runner logs it, stores ``value`` (JSON) in the session's plan
@@ -169,12 +169,10 @@ class Decision:
     name: str
     value: Any = None
     estimated: bool = False
-    kind: ClassVar[str] = "decision"
-    role: ClassVar[str | None] = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"Decision name must be a non-empty string, got {self.name!r}")
+        self._require("name", isinstance(self.name, str) and self.name != "",
+                      "a non-empty string")
 
 
 class PlanAborted(Exception):
