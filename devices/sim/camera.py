@@ -27,17 +27,15 @@ The first frame at a new turntable angle waits while the renderer precomputes th
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from typing import Any
 
 import numpy as np
 
-from devices.cameras.base import CameraSettings, crop_to_roi
+from devices.cameras.base import crop_to_roi
 from devices.protocols import REPORTS_ACTIVITY, Frame, FrameMetadata
-from devices.sim.scene import SceneDevice, SceneSnapshot, setup_from_settings
-from devices.validation import require_finite
-from devices.worker import PacedSnapStream, WorkerThread
+from devices.sim.scene import SceneSnapshot, setup_from_settings
+from devices.sim.seeded_camera import SeededSceneCamera
 from processing.optics.sensor import SUPPORTED_BIT_DEPTHS, SensorModel
 from processing.rig.render import existing_shared_renderer, shared_renderer
 
@@ -80,7 +78,7 @@ def black_level(bit_depth: int) -> int:
     return SensorModel(bit_depth=bit_depth).black_dn
 
 
-class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
+class SimCamera(SeededSceneCamera):
     """Simulated camera of the virtual rig.
 
     Settings: ``width``, ``height`` (sensor, default 640 × 480), ``bit_depth`` (12 or 14),
@@ -108,69 +106,26 @@ class SimCamera(CameraSettings, PacedSnapStream, SceneDevice):
         if self.bit_depth not in SUPPORTED_BIT_DEPTHS:
             raise ValueError(f"sim-camera: bit_depth must be one of {SUPPORTED_BIT_DEPTHS}, "
                              f"got {self.bit_depth!r}")
-        self.seed = int(settings.get("seed", 0))
-        if self.seed < 0:
-            raise ValueError(f"sim-camera: seed must be non-negative, got {self.seed!r}")
+        self._configure_frames(settings, fps=30.0, exposure_s=0.01)
         self._setup = setup_from_settings(
             {k: v for k, v in settings.items() if k in SCENE_SETTINGS}, seed=self.seed)
-        self.fps = require_finite("sim-camera fps", settings.get("fps", 30.0))
-        if self.fps <= 0:
-            raise ValueError(f"sim-camera: fps must be positive, got {self.fps!r}")
-        self._lock = threading.Lock()
-        self.set_exposure(settings.get("exposure_s", 0.01))
-        self.set_roi(settings.get("roi"))
-        self._frame_index = 0
-        self._next_frame_seed = 0
         self._rendering = 0                   # snaps rendering now (stream and plan threads)
-        self._stream = WorkerThread("sim-camera-stream")
-
-    # -- settings ----------------------------------------------------------------------------
-    def _accept_exposure(self, exposure_s: float) -> float:
-        exposure = require_finite("exposure_s", exposure_s)
-        if not 0.0 < exposure <= 60.0:
-            raise ValueError(f"exposure_s must be in (0, 60] s, got {exposure_s!r}")
-        return exposure
-
-    def set_frame_seed(self, frame_seed: int) -> None:
-        """Seed the noise of the next frame with ``frame_seed`` (the following get +1, +2, …)."""
-        if int(frame_seed) < 0:
-            raise ValueError(f"frame_seed must be non-negative, got {frame_seed!r}")
-        with self._lock:
-            self._next_frame_seed = int(frame_seed)
 
     # -- connection --------------------------------------------------------------------------
     def _open(self) -> None:
         self._attach_scene().configure(self._setup)
         with self._lock:
-            self._frame_index = 0
-            self._next_frame_seed = 0
-
-    def _close(self) -> None:
-        self.stop_stream()
-        super()._close()
+            self._restart_frames()
 
     def identify(self) -> str:
         rows, cols = self._shape
         return f"Simulated camera {cols}×{rows}, {self.bit_depth}-bit ({self.url})"
 
-    def state(self) -> dict[str, Any]:
-        return {"connected": self.connected, **self._settings_state(),
-                "frames": self._frame_index, "streaming": self.streaming}
-
-    def self_test(self) -> dict[str, Any]:
-        frame = self.snap()
-        return {"identify": self.identify(), "state": self.state(),
-                "frame_shape": list(frame.image.shape), "frame_mean": float(frame.image.mean())}
-
     # -- acquisition -------------------------------------------------------------------------
     def snap(self, timeout_s: float = 10.0) -> Frame:
         """Render one frame of the scene as it is now (rendering never waits for ``timeout_s``)."""
         self._require_connected("snap")
-        with self._lock:
-            index, frame_seed = self._frame_index, self._next_frame_seed
-            self._frame_index += 1
-            self._next_frame_seed += 1
-            exposure_s, roi = self._exposure_s, self._roi
+        index, frame_seed, exposure_s, roi = self._next_frame()
         snapshot = self.scene.snapshot()
         with self._lock:
             self._rendering += 1

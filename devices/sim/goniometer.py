@@ -27,18 +27,17 @@ bit-identical image.
 """
 from __future__ import annotations
 
-import threading
 import time
 from typing import Any
 
 import numpy as np
 
-from devices.cameras.base import CameraSettings, crop_to_roi
+from devices.cameras.base import crop_to_roi
 from devices.errors import DeviceError, DeviceNotConnected
 from devices.protocols import Frame, FrameMetadata
-from devices.sim.scene import SceneDevice, SceneSnapshot
+from devices.sim.scene import SceneSnapshot
+from devices.sim.seeded_camera import SeededSceneCamera
 from devices.validation import require_finite
-from devices.worker import PacedSnapStream, WorkerThread
 from processing.brrdf.errors import BrrdfError
 from processing.brrdf.materials import ANGULAR_KEYS, GonioMaterial, load_material
 from processing.brrdf.simulation import (DARK_CURRENT_E_PER_S, RADIANCE_SCALE_E_PER_S,
@@ -59,7 +58,7 @@ GEOMETRY_SETTINGS = frozenset({"sphere_radius_mm", "camera_distance_mm", "light_
 MATERIAL_SETTINGS = frozenset({"material", *ANGULAR_KEYS})
 
 
-class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
+class SimGonioCamera(SeededSceneCamera):
     """Camera on the arm of the virtual goniometer.
 
     Settings: ``width``, ``height`` (default 320 × 240), ``bit_depth`` (12 or 14),
@@ -92,12 +91,7 @@ class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
             raise ValueError(f"sim-gonio-camera: {exc}") from None
         self._shape = (self._setup.height, self._setup.width)
         self.bit_depth = self._setup.sensor.bit_depth
-        self.seed = int(settings.get("seed", 0))
-        if self.seed < 0:
-            raise ValueError(f"sim-gonio-camera: seed must be non-negative, got {self.seed!r}")
-        self.fps = require_finite("sim-gonio-camera fps", settings.get("fps", 5.0))
-        if self.fps <= 0:
-            raise ValueError(f"sim-gonio-camera: fps must be positive, got {self.fps!r}")
+        self._configure_frames(settings, fps=5.0, exposure_s=0.1)
         self._material_spec = str(settings.get("material", DEFAULT_MATERIAL))
         self._angular = {key: require_finite(key, settings[key])
                          for key in ANGULAR_KEYS if key in settings}
@@ -105,28 +99,9 @@ class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
                                                                    LIGHT_FILTER_PART))
         self._camera_part = _part_name("camera_filter", settings.get("camera_filter",
                                                                      CAMERA_FILTER_PART))
-        self._lock = threading.Lock()
-        self.set_exposure(settings.get("exposure_s", 0.1))
-        self.set_roi(settings.get("roi"))
-        self._frame_index = 0
-        self._next_frame_seed = 0
         self._renderer: GoniometerRenderer | None = None
-        self._stream = WorkerThread("sim-gonio-camera-stream")
 
     # -- settings ----------------------------------------------------------------------------
-    def _accept_exposure(self, exposure_s: float) -> float:
-        exposure = require_finite("exposure_s", exposure_s)
-        if not 0.0 < exposure <= 60.0:
-            raise ValueError(f"exposure_s must be in (0, 60] s, got {exposure_s!r}")
-        return exposure
-
-    def set_frame_seed(self, frame_seed: int) -> None:
-        """Seed the noise of the next frame with ``frame_seed`` (the following get +1, +2, …)."""
-        if int(frame_seed) < 0:
-            raise ValueError(f"frame_seed must be non-negative, got {frame_seed!r}")
-        with self._lock:
-            self._next_frame_seed = int(frame_seed)
-
     @property
     def setup(self) -> GoniometerSetup:
         """Geometry, light level and sensor of this goniometer."""
@@ -187,13 +162,11 @@ class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
             raise DeviceNotConnected(str(exc), port=self.url) from None
         with self._lock:
             self._renderer = GoniometerRenderer(self._setup, material)
-            self._frame_index = 0
-            self._next_frame_seed = 0
+            self._restart_frames()
 
     def _close(self) -> None:
-        self.stop_stream()
-        self._renderer = None
         super()._close()
+        self._renderer = None
 
     def identify(self) -> str:
         rows, cols = self._shape
@@ -201,14 +174,7 @@ class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
                 f"{self._material_spec} ({self.url})")
 
     def state(self) -> dict[str, Any]:
-        return {"connected": self.connected, **self._settings_state(),
-                "frames": self._frame_index, "streaming": self.streaming,
-                "material": self._material_spec}
-
-    def self_test(self) -> dict[str, Any]:
-        frame = self.snap()
-        return {"identify": self.identify(), "state": self.state(),
-                "frame_shape": list(frame.image.shape), "frame_mean": float(frame.image.mean())}
+        return {**super().state(), "material": self._material_spec}
 
     # -- acquisition -------------------------------------------------------------------------
     def capture_conditions(self, snapshot: SceneSnapshot) -> dict[str, Any]:
@@ -223,11 +189,8 @@ class SimGonioCamera(CameraSettings, PacedSnapStream, SceneDevice):
     def snap(self, timeout_s: float = 10.0) -> Frame:
         """Render one frame of the scene as it is now (rendering never waits for ``timeout_s``)."""
         self._require_connected("snap")
-        with self._lock:
-            index, frame_seed = self._frame_index, self._next_frame_seed
-            self._frame_index += 1
-            self._next_frame_seed += 1
-            exposure_s, roi, renderer = self._exposure_s, self._roi, self._renderer
+        index, frame_seed, exposure_s, roi = self._next_frame()
+        renderer = self._renderer
         conditions = self.capture_conditions(self.scene.snapshot())
         rng = np.random.default_rng([self.seed, frame_seed])
         try:
