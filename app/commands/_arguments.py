@@ -29,3 +29,25 @@ def parse_degrees(text: str, option: str) -> list[float]:
     if not values or not all(math.isfinite(v) for v in values):
         raise CommandError(f"{option} {text!r}: expected at least one finite angle")
     return [math.radians(v) for v in values]
+
+
+def add_subcommands(subparsers, name: str, help: str):
+    """Add command ``name`` whose sub-commands are required; the parsers to add them to
+    (the chosen one is ``args.<name>_command``)."""
+    parser = subparsers.add_parser(name, help=help)
+    return parser.add_subparsers(dest=f"{name}_command", metavar="SUBCOMMAND", required=True,
+                                 parser_class=type(parser))
+
+
+def add_skip_damaged(parser) -> None:
+    """``--skip-damaged``: leave out a session's missing or damaged frames."""
+    parser.add_argument("--skip-damaged", action="store_true",
+                        help="leave out frames that are missing from the store or damaged "
+                             "(listed in the output) instead of refusing the session")
+
+
+def finish_command(parser, func) -> None:
+    """The last of a sub-command's options, ``--json`` (print the result as JSON), and the
+    function ``func(args)`` it runs."""
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.set_defaults(func=func)

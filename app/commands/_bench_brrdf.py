@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import emit
+from app.commands._arguments import finish_command
 
 MATERIALS = ("CIBA12", "HERPIORA", "POLGREE", "TEXTYELL")
 VARIANTS = (("greedy", False), ("qr", False), ("greedy", True))
@@ -23,8 +24,7 @@ def add_bench_brrdf(sub) -> None:
     bench.add_argument("--materials", default=",".join(MATERIALS), metavar="NAME,…")
     bench.add_argument("--resolution", default="320x240", metavar="WxH")
     bench.add_argument("--seed", type=int, default=0)
-    bench.add_argument("--json", action="store_true", help="print JSON")
-    bench.set_defaults(func=bench_brrdf)
+    finish_command(bench, bench_brrdf)
 
 
 def _cli(*args: Any) -> dict[str, Any]:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
+from app.commands._arguments import finish_command
 
 DEFAULT_ANGLES = "0:150:5"
 #: The reciprocity figure leaves the highlight out (half angle below this): a narrow lobe's
@@ -77,8 +78,7 @@ def add_plan(sub) -> None:
     source.add_argument("--key-session", type=Path, metavar="SESSION",
                         help="the key-angle captures of a recorded measurement session")
     add_plan_options(plan)
-    plan.add_argument("--json", action="store_true", help="print JSON")
-    plan.set_defaults(func=brrdf_plan)
+    finish_command(plan, brrdf_plan)
 
 
 def add_reconstruct(sub) -> None:
@@ -88,8 +88,7 @@ def add_reconstruct(sub) -> None:
     rec.add_argument("--out", type=Path, required=True, metavar="BRRDF.zarr")
     rec.add_argument("--bins", type=int, choices=(32, 64), default=32,
                      help="bins per angle (64 for specular materials)")
-    rec.add_argument("--json", action="store_true", help="print JSON")
-    rec.set_defaults(func=brrdf_reconstruct)
+    finish_command(rec, brrdf_reconstruct)
 
 
 def brrdf_plan(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
-from app.commands._arguments import parse_resolution
+from app.commands._arguments import finish_command, parse_resolution
 
 
 def add_simulate_brrdf(sub) -> None:
@@ -35,8 +35,7 @@ def add_simulate_brrdf(sub) -> None:
                        help="camera image (default 320x240, the goniometer profile's)")
     brrdf.add_argument("--seed", type=int, default=0, help="noise seed")
     brrdf.add_argument("--out", required=True, type=Path, metavar="SESSION")
-    brrdf.add_argument("--json", action="store_true", help="print JSON")
-    brrdf.set_defaults(func=simulate_brrdf)
+    finish_command(brrdf, simulate_brrdf)
 
 
 def goniometer_profile(material: str, width: int, height: int, seed: int) -> dict[str, Any]:

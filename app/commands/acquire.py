@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
+from app.commands._arguments import finish_command
 from devices.acquisition import Acquisition, AcquisitionError, start_session
 from devices.errors import DeviceError, ProfileError
 from devices.manager import DeviceManager
@@ -46,8 +47,7 @@ def register(subparsers) -> None:
                              "the plan takes it in degrees, as brrdf's angles_deg)")
     parser.add_argument("--profile", type=Path, default=None, metavar="FILE",
                         help="device profile (TOML); default: the virtual rig")
-    parser.add_argument("--json", action="store_true", help="print JSON")
-    parser.set_defaults(func=acquire)
+    finish_command(parser, acquire)
 
 
 def acquire(args: argparse.Namespace) -> int:

@@ -21,15 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from app.commands import CommandError, emit
-from app.commands._arguments import parse_resolution
+from app.commands._arguments import add_subcommands, finish_command, parse_resolution
 
 _FIELDS = ("frames", "width", "height")
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("bench", help="benchmarks of the processing code")
-    sub = parser.add_subparsers(dest="bench_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "bench", "benchmarks of the processing code")
     from app.commands._bench_brrdf import add_bench_brrdf
     add_bench_brrdf(sub)
     detect = sub.add_parser("detect", help="surface detection throughput (Mvoxel/s)")
@@ -49,8 +47,7 @@ def register(subparsers) -> None:
     detect.add_argument("--no-reference", action="store_true",
                         help="skip the reference implementation")
     detect.add_argument("--workers", type=int, default=None, help="threads (default: CPUs)")
-    detect.add_argument("--json", action="store_true", help="print JSON")
-    detect.set_defaults(func=bench_detect)
+    finish_command(detect, bench_detect)
 
 
 def _peak_rss_reset() -> bool:

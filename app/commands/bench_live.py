@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from app.commands import CommandError, emit
+from app.commands._arguments import finish_command
 
 
 def register(subparsers) -> None:
@@ -38,8 +39,7 @@ def register(subparsers) -> None:
     parser.add_argument("--frames", type=int, default=256, help="frames of the sweep")
     parser.add_argument("--resolution", default="640x480", metavar="WxH",
                         help="with no --session: resolution of the recorded sweep")
-    parser.add_argument("--json", action="store_true", help="print JSON")
-    parser.set_defaults(func=bench_live)
+    finish_command(parser, bench_live)
 
 
 def bench_live(args: argparse.Namespace) -> int:

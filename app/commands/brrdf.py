@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
-from app.commands._arguments import parse_degrees, parse_resolution
+from app.commands._arguments import (add_subcommands, finish_command, parse_degrees,
+                                     parse_resolution)
 
 DEFAULT_BETA_DEG = 45.0
 MATRIX_SUFFIXES = (".bfc", ".csv", ".txt")
@@ -26,10 +27,8 @@ EXPORT_SUFFIXES = (".bfc", ".csv")
 def register(subparsers) -> None:
     from app.commands._brrdf_measurement import add_plan, add_reconstruct
 
-    parser = subparsers.add_parser("brrdf", help="bispectral BRRDF: plan, reconstruct, render "
-                                                 "previews, export reradiation matrices")
-    sub = parser.add_subparsers(dest="brrdf_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "brrdf", "bispectral BRRDF: plan, reconstruct, render "
+                                               "previews, export reradiation matrices")
     add_plan(sub)
     add_reconstruct(sub)
     _add_render(sub)
@@ -56,8 +55,7 @@ def _add_render(sub) -> None:
                              f"{DEFAULT_BETA_DEG:g}°)")
     render.add_argument("--resolution", default="256x256", metavar="WxH",
                         help="image size (default 256x256)")
-    render.add_argument("--json", action="store_true", help="print JSON")
-    render.set_defaults(func=brrdf_render)
+    finish_command(render, brrdf_render)
 
 
 def _add_export(sub) -> None:
@@ -67,8 +65,7 @@ def _add_export(sub) -> None:
     export.add_argument("--angle", required=True, metavar="θ_o,θ_i,φ_d",
                         help="the angles in degrees: θ_o, θ_i in 0…90, φ_d in 0…180")
     export.add_argument("--out", type=Path, required=True, metavar="FILE.BFC|FILE.csv")
-    export.add_argument("--json", action="store_true", help="print JSON")
-    export.set_defaults(func=brrdf_export)
+    finish_command(export, brrdf_export)
 
 
 def _load_table(path: Path):
@@ -177,9 +174,14 @@ def brrdf_export(args: argparse.Namespace) -> int:
             "emission_nm": [float(matrix.emission_nm[0]), float(matrix.emission_nm[-1])],
             "excitation_nm": [float(matrix.excitation_nm[0]), float(matrix.excitation_nm[-1])],
             "pairs": int(table.grid.n_pairs)}
-    emit(data, args.json, lambda d: (
-        f"{d['out']}: reradiation matrix at θ_o, θ_i, φ_d = "
-        f"{', '.join(f'{v:g}' for v in d['angle_deg'])}°, λ_o {d['emission_nm'][0]:g}–"
-        f"{d['emission_nm'][1]:g} nm, λ_i {d['excitation_nm'][0]:g}–"
-        f"{d['excitation_nm'][1]:g} nm"))
+    emit(data, args.json, _export_text)
     return 0
+
+
+def _export_text(data: dict[str, Any]) -> str:
+    def span(nm: list[float]) -> str:
+        return f"{nm[0]:g}–{nm[1]:g} nm"
+
+    angles = ", ".join(f"{v:g}" for v in data["angle_deg"])
+    return (f"{data['out']}: reradiation matrix at θ_o, θ_i, φ_d = {angles}°, "
+            f"λ_o {span(data['emission_nm'])}, λ_i {span(data['excitation_nm'])}")

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from app.commands import CommandError, emit
+from app.commands._arguments import add_skip_damaged, add_subcommands, finish_command
 from processing.calibration.errors import CalibrationError
 
 BOARDS = ("chessboard", "charuco", "circles", "acircles")
@@ -23,9 +24,7 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("calibrate", help="camera and scanner calibration")
-    sub = parser.add_subparsers(dest="calibrate_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "calibrate", "camera and scanner calibration")
     intr = sub.add_parser("intrinsics", help="camera intrinsics from board images (OpenCV)")
     intr.add_argument("images", nargs="+", type=Path, metavar="IMAGES", help="image files")
     intr.add_argument("--board", choices=BOARDS, default="chessboard", help="board kind")
@@ -39,8 +38,7 @@ def register(subparsers) -> None:
     intr.add_argument("--dictionary", default="DICT_4X4_50", help="ChArUco ArUco dictionary")
     intr.add_argument("--drop-outliers", type=float, default=None, metavar="K",
                       help="drop views with RMS > K × median RMS and fit again")
-    intr.add_argument("--json", action="store_true", help="print JSON")
-    intr.set_defaults(func=calibrate_intrinsics_command)
+    finish_command(intr, calibrate_intrinsics_command)
     scan = sub.add_parser("scanner", help="rays and sheets from a calibration session")
     scan.add_argument("session", type=Path, metavar="SESSION",
                       help="a session of the calibration_captures plan (e.g. from "
@@ -53,11 +51,8 @@ def register(subparsers) -> None:
                            "(falling: towards image right, the virtual rig)")
     scan.add_argument("--no-baseline", action="store_true",
                       help="skip the pinhole-camera / planar-sheet baseline")
-    scan.add_argument("--skip-damaged", action="store_true",
-                      help="leave out frames that are missing from the store or damaged "
-                           "(listed in the output) instead of refusing the session")
-    scan.add_argument("--json", action="store_true", help="print JSON")
-    scan.set_defaults(func=calibrate_scanner_command)
+    add_skip_damaged(scan)
+    finish_command(scan, calibrate_scanner_command)
     val = sub.add_parser("validate", help="scan the built-in sphere, fit a sphere to the points: "
                                           "radius error and RMS of a calibration")
     val.add_argument("--calibration", type=Path, required=True, metavar="CALIB.npz")
@@ -70,14 +65,12 @@ def register(subparsers) -> None:
                      help="turntable angles of the virtual-rig scan")
     val.add_argument("--keep-scan", type=Path, default=None, metavar="DIR",
                      help="record the virtual-rig scan into DIR (default: a temporary folder)")
-    val.add_argument("--json", action="store_true", help="print JSON")
-    val.set_defaults(func=calibrate_validate_command)
+    finish_command(val, calibrate_validate_command)
     bench = sub.add_parser("bench", help="time triangulation of whole frames")
     bench.add_argument("--width", type=int, default=1280)
     bench.add_argument("--height", type=int, default=960)
     bench.add_argument("--repeat", type=int, default=5)
-    bench.add_argument("--json", action="store_true", help="print JSON")
-    bench.set_defaults(func=bench_command)
+    finish_command(bench, bench_command)
 
 
 def _board_target(args: argparse.Namespace):

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
+from app.commands._arguments import finish_command
 from devices.errors import DeviceError, PluginError, ProfileError
 from devices.manager import DeviceManager
 from devices.profile import load_profile
@@ -15,15 +16,13 @@ from devices.registry import discover
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("devices", help="list device plugins, or check a profile")
-    parser.add_argument("--json", action="store_true", help="print JSON")
-    parser.set_defaults(func=list_plugins)
+    finish_command(parser, list_plugins)
     sub = parser.add_subparsers(dest="devices_command", metavar="SUBCOMMAND",
                                 parser_class=type(parser))
     check = sub.add_parser("check", help="connect every role of a profile and run its self-test")
     check.add_argument("--profile", type=Path, default=None,
                        help="device profile (TOML); default: the virtual rig")
-    check.add_argument("--json", action="store_true", help="print JSON")
-    check.set_defaults(func=check_profile)
+    finish_command(check, check_profile)
 
 
 def list_plugins(args: argparse.Namespace) -> int:

@@ -13,14 +13,13 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from app.commands import CommandError, emit
+from app.commands._arguments import add_skip_damaged, add_subcommands, finish_command
 
 log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("reconstruct", help="meshes from scan sessions")
-    sub = parser.add_subparsers(dest="reconstruct_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "reconstruct", "meshes from scan sessions")
     surface = sub.add_parser("surface", help="surface mesh of a laser-sweep session")
     surface.add_argument("session", type=Path, metavar="SESSION")
     surface.add_argument("--calibration", type=Path, required=True, metavar="CALIB.npz")
@@ -37,11 +36,8 @@ def register(subparsers) -> None:
                               "(or the active Client)")
     surface.add_argument("--icp", action="store_true",
                          help="refine the turntable alignment of the orientations by ICP")
-    surface.add_argument("--skip-damaged", action="store_true",
-                         help="leave out frames that are missing from the store or damaged "
-                              "(listed in the output) instead of refusing the session")
-    surface.add_argument("--json", action="store_true", help="print JSON")
-    surface.set_defaults(func=reconstruct_surface_command)
+    add_skip_damaged(surface)
+    finish_command(surface, reconstruct_surface_command)
 
 
 def reconstruct_surface_command(args: argparse.Namespace) -> int:

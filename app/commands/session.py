@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
+from app.commands._arguments import add_subcommands, finish_command
 from app.commands.acquire import result_text, run_acquisition
 from devices.acquisition import AcquisitionError, resume_session
 from devices.errors import ProfileError
@@ -16,20 +17,16 @@ from processing.io.session import SessionError, SessionReader, open_session
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("session", help="inspect or resume a recorded session")
-    sub = parser.add_subparsers(dest="session_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "session", "inspect or resume a recorded session")
     info = sub.add_parser("info", help="frames, steps done, complete or not, plan")
     info.add_argument("path", type=Path, metavar="PATH", help="session folder")
     info.add_argument("--verify", action="store_true",
                       help="also read every logged frame back and check its crc32")
-    info.add_argument("--json", action="store_true", help="print JSON")
-    info.set_defaults(func=session_info)
+    finish_command(info, session_info)
     resume = sub.add_parser("resume", help="continue an interrupted plan at its first "
                                            "unfinished step, on the session's stored profile")
     resume.add_argument("path", type=Path, metavar="PATH", help="session folder")
-    resume.add_argument("--json", action="store_true", help="print JSON")
-    resume.set_defaults(func=session_resume)
+    finish_command(resume, session_resume)
 
 
 def _open(path: Path) -> SessionReader:

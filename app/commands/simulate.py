@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from app.commands import CommandError, emit
-from app.commands._arguments import parse_degrees, parse_resolution
+from app.commands._arguments import (add_subcommands, finish_command, parse_degrees,
+                                     parse_resolution)
 from app.commands.acquire import (_load_profile, build_spec, check_new_folder, open_acquisition,
                                   profile_mapping, result_text, run_acquisition)
 from devices.errors import ProfileError
@@ -37,10 +38,8 @@ TURNTABLE_SPEED_DEG_PER_S = 360.0
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("simulate", help="record sessions on the virtual rig "
-                                                    "(FIRS scanner, goniometer)")
-    sub = parser.add_subparsers(dest="simulate_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "simulate", "record sessions on the virtual rig "
+                                                  "(FIRS scanner, goniometer)")
     scan = sub.add_parser("scan", help="a laser sweep per turntable orientation into a session")
     source = scan.add_mutually_exclusive_group()
     source.add_argument("--mesh", type=Path, metavar="FILE", help="object mesh (PLY, STL, OBJ)")
@@ -75,8 +74,7 @@ def register(subparsers) -> None:
                        help="repeatable; default 640x480 and 1280x960")
     bench.add_argument("--frames", type=int, default=256)
     bench.add_argument("--live-seconds", type=float, default=4.0)
-    bench.add_argument("--json", action="store_true", help="print JSON")
-    bench.set_defaults(func=simulate_bench)
+    finish_command(bench, simulate_bench)
 
 
 def _common(parser: argparse.ArgumentParser) -> None:

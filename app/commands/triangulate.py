@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from app.commands import CommandError, emit
+from app.commands._arguments import finish_command
 from processing.calibration.errors import CalibrationError
 
 
@@ -17,8 +18,7 @@ def register(subparsers) -> None:
     parser.add_argument("--calibration", type=Path, required=True, metavar="CALIB.npz")
     parser.add_argument("--points", type=Path, required=True, metavar="FILE.csv",
                         help="CSV rows u, v, t (a header line is allowed)")
-    parser.add_argument("--json", action="store_true", help="print JSON")
-    parser.set_defaults(func=triangulate_command)
+    finish_command(parser, triangulate_command)
 
 
 def read_points_csv(path: Path) -> np.ndarray:

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from app.commands import CommandError, emit
+from app.commands._arguments import add_subcommands, finish_command
 from devices.audio.engine import MultisineEngine, benchmark, render_offline
 from processing.io.atomic import WriteError, atomic_path, check_writable
 from processing.waves.actuators import ActuatorProfileError, load_actuator
@@ -18,9 +19,7 @@ ACTUATOR_ALIASES = {"small": "small", "tank": "tank"}
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("waves", help="wave-synthesis audio for the water-wave display")
-    sub = parser.add_subparsers(dest="waves_command", metavar="SUBCOMMAND", required=True,
-                                parser_class=type(parser))
+    sub = add_subcommands(subparsers, "waves", "wave-synthesis audio for the water-wave display")
     render = sub.add_parser("render", help="render the stereo drive signal to a WAV file")
     render.add_argument("--alpha-x", type=float, required=True, help="Ward α along x")
     render.add_argument("--alpha-y", type=float, required=True, help="Ward α along y")
@@ -37,11 +36,9 @@ def register(subparsers) -> None:
     render.add_argument("--then-alpha-y", type=float, default=None)
     render.add_argument("--clip", action="store_true",
                         help="render even when the α needs more than full scale (hard clip)")
-    render.add_argument("--json", action="store_true", help="print JSON")
-    render.set_defaults(func=waves_render)
+    finish_command(render, waves_render)
     bench = sub.add_parser("bench", help="CPU time of the audio callback per second of audio")
-    bench.add_argument("--json", action="store_true", help="print JSON")
-    bench.set_defaults(func=waves_bench)
+    finish_command(bench, waves_bench)
     check = sub.add_parser("check-frequencies",
                            help="reject frequency sets with small-integer relations")
     check.add_argument("frequencies", type=float, nargs="+", metavar="HZ",
@@ -52,8 +49,7 @@ def register(subparsers) -> None:
                        help="averaging time T; tolerance 1/T (default 4 s → 0.25 Hz)")
     check.add_argument("--max-order", type=int, default=4,
                        help="largest Σ|c| of a relation (default 4: moments up to kurtosis)")
-    check.add_argument("--json", action="store_true", help="print JSON")
-    check.set_defaults(func=waves_check)
+    finish_command(check, waves_check)
 
 
 def _actuator(name: str):
