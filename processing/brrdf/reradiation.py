@@ -47,7 +47,7 @@ import numpy as np
 from processing.brrdf.errors import BrrdfError
 from processing.brrdf.grid import TOLERANCE_NM, BispectralGrid
 from processing.io.atomic import WriteError, atomic_path
-from processing.io.files import describe_content, one_line, read_file_bytes
+from processing.io.files import one_line, read_text_file
 
 BFC_FORMAT_LINE = "BFC-450 Matrix File"
 BFC_END = "EOD"
@@ -194,18 +194,9 @@ def format_number(value: float) -> str:
 
 # -- reading ---------------------------------------------------------------------------------------
 def _read_text(path: Path, kind: str) -> str:
-    data = read_file_bytes(path, kind, BrrdfError, max_bytes=MAX_FILE_BYTES)
-    if not data.strip():
-        raise BrrdfError(f"{path}: empty file (only white space), not a {kind}")
-    what = describe_content(data[:64])
-    if what != "text" or b"\x00" in data:
-        raise BrrdfError(f"{path}: not a {kind} ({what if what != 'text' else 'binary data'}, "
-                         "not text)")
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        # Old Windows software writes comments in Latin-1; the numbers are ASCII either way.
-        return data.decode("latin-1")
+    # Old Windows software writes comments in Latin-1; the numbers are ASCII either way.
+    return read_text_file(path, kind, BrrdfError, max_bytes=MAX_FILE_BYTES,
+                          fallback_encoding="latin-1")
 
 
 def _number(path: Path, line: int, where: str, text: str) -> float:

@@ -97,7 +97,8 @@ def read_file_bytes(path: str | Path, kind: str, error: type[Exception], *,
         raise error(f"{path}: cannot read {kind} ({exc.strerror or exc})") from None
 
 
-def read_text_file(path: str | Path, kind: str, error: type[Exception]) -> str:
+def read_text_file(path: str | Path, kind: str, error: type[Exception], *,
+                   max_bytes: int = MAX_TEXT_BYTES, fallback_encoding: str | None = None) -> str:
     """The UTF-8 text of a file from elsewhere.
 
     Parameters
@@ -106,9 +107,14 @@ def read_text_file(path: str | Path, kind: str, error: type[Exception]) -> str:
         What the file should be, for messages ("rig file", "device profile").
     error
         The exception type to raise; its message names the file and what is wrong.
+    max_bytes
+        A larger file is refused.
+    fallback_encoding
+        How to decode a file that is not UTF-8 (e.g. ``"latin-1"``: old Windows software writes
+        comments in it); ``None``: refuse it.
     """
     path = Path(path)
-    data = read_file_bytes(path, kind, error)
+    data = read_file_bytes(path, kind, error, max_bytes=max_bytes)
     if not data.strip():
         raise error(f"{path}: empty file (only white space), not {_a(kind)}")
     what = describe_content(data[:64])
@@ -118,6 +124,8 @@ def read_text_file(path: str | Path, kind: str, error: type[Exception]) -> str:
     try:
         return data.decode("utf-8-sig")        # a byte-order mark (Windows editors) is fine
     except UnicodeDecodeError as exc:
+        if fallback_encoding is not None:
+            return data.decode(fallback_encoding)
         raise error(f"{path}: not {_a(kind)} (not UTF-8 text: byte {exc.start} is "
                     f"0x{data[exc.start]:02x})") from None
 

@@ -268,21 +268,33 @@ def test_damaged_bfc_files_are_refused_naming_line_and_field(shared_dir, tmp_pat
     assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("content, message", [
-    (b"", "empty file"),
-    (b"  \r\n\r\n", "only white space"),
-    (b"\x89PNG\r\n\x1a\n" + bytes(100), "a PNG image"),
-    (b"\x80\x04\x95" + bytes(30), "a Python pickle"),
-    (b"BFC-450 Matrix File\r\n\x00\x01", "binary data"),
-    (b"x,y\n1,2\n", "no 'BFC-450 Matrix File' line"),
-    (b'{"emission_nm": [400]}', "no 'BFC-450 Matrix File' line"),
+BFC, CSV = ("bad.BFC", read_bfc), ("bad.csv", read_csv)
+
+
+@pytest.mark.parametrize("file, content, message", [
+    (BFC, b"", "empty file"),
+    (BFC, b"  \r\n\r\n", "only white space"),
+    (BFC, b"\x89PNG\r\n\x1a\n" + bytes(100), "a PNG image"),
+    (BFC, b"\x80\x04\x95" + bytes(30), "a Python pickle"),
+    (BFC, b"BFC-450 Matrix File\r\n\x00\x01", "binary data"),
+    (BFC, b"x,y\n1,2\n", "no 'BFC-450 Matrix File' line"),
+    (BFC, b'{"emission_nm": [400]}', "no 'BFC-450 Matrix File' line"),
+    (CSV, b"# only a comment\n", "only comments"),
+    (CSV, b"400 420\n", "header row"),
+    (CSV, b"x,400,420\n", "no emission rows"),
+    (CSV, b"x,400,420\n400,0.5\n", "line 2: 1 values, the header has 2"),
+    (CSV, b"x,400,abc\n400,0.5,0\n", "line 1, column 3 \\(excitation\\): 'abc'"),
+    (CSV, b"x,420,400\n420,0.5,0\n", "must increase strictly"),
+    (CSV, b"x,400,420\n400,0.5,inf\n", "line 2, column 3: 'inf'"),
 ])
-def test_wrong_kinds_of_file_are_refused(tmp_path, content, message):
-    path = tmp_path / "bad.BFC"
+def test_wrong_kinds_of_file_and_damaged_csv_files_are_refused(tmp_path, file, content,
+                                                                message):
+    name, read = file
+    path = tmp_path / name
     path.write_bytes(content)
     with pytest.raises(BrrdfError, match=message) as info:
-        read_bfc(path)
-    assert str(info.value).startswith(f"{path}: ")
+        read(path)
+    assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
 
 
 def test_missing_files_and_folders_are_refused(tmp_path):
@@ -290,23 +302,6 @@ def test_missing_files_and_folders_are_refused(tmp_path):
         read_bfc(tmp_path / "none.BFC")
     with pytest.raises(BrrdfError, match="is a folder"):
         read_csv(tmp_path)
-
-
-@pytest.mark.parametrize("content, message", [
-    (b"# only a comment\n", "only comments"),
-    (b"400 420\n", "header row"),
-    (b"x,400,420\n", "no emission rows"),
-    (b"x,400,420\n400,0.5\n", "line 2: 1 values, the header has 2"),
-    (b"x,400,abc\n400,0.5,0\n", "line 1, column 3 \\(excitation\\): 'abc'"),
-    (b"x,420,400\n420,0.5,0\n", "must increase strictly"),
-    (b"x,400,420\n400,0.5,inf\n", "line 2, column 3: 'inf'"),
-])
-def test_damaged_csv_files_are_refused(tmp_path, content, message):
-    path = tmp_path / "bad.csv"
-    path.write_bytes(content)
-    with pytest.raises(BrrdfError, match=message) as info:
-        read_csv(path)
-    assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
 
 
 @settings(max_examples=300, deadline=None)
