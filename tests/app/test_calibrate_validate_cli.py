@@ -1,9 +1,9 @@
-"""The default calibration run on the virtual rig and its validation on the built-in sphere.
+"""`ltstudio calibrate validate`: a calibration's check on the built-in sphere.
 
-`ltstudio simulate calibration` without a sheet range probes which sheets cross the target
-(from the images only) and calibrates with those; `calibrate scanner` must then meet the
-ground-truth bars. `calibrate validate` scans the sphere and fits it: a small radius error
-and RMS for the calibration, clearly worse for one whose sheets are shifted.
+It scans the sphere and fits it: a small radius error and RMS for the calibration, clearly
+worse for one whose sheets are shifted. (The default calibration itself — the probe's sheet
+range and the ground-truth bars — is checked in test_end_to_end_surface.py, which scans with
+it.)
 """
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ import sys
 import numpy as np
 import pytest
 
-from devices.plans.calibration import spread_sheets
 from processing.calibration.calibration_file import load_calibration
 from processing.calibration.validation import fit_sphere, validate_scan_session
 
@@ -24,28 +23,6 @@ def run(*args, timeout=240):
     done = subprocess.run([sys.executable, "-m", "app", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout)
     return done
-
-
-def test_the_default_sheet_range_is_found_by_the_probe_and_meets_the_bars(default_calibration):
-    """The defaults: dots target at 0° and 180°, 12 sheets each, 640 × 480 (the same run the
-    end-to-end test scans with: see tests/app/conftest.py)."""
-    calibrated = default_calibration.result()
-    simulated, report = calibrated.simulated, calibrated.report
-    probe = simulated["sheet_probe"]
-    # the probe saw the sheets on the target at both orientations; the range spans them
-    assert all(len(seen) >= 2 for seen in probe["hits"].values())
-    assert 0 < probe["first_sheet"] < probe["last_sheet"] < 255
-    truth = report["ground_truth"]
-    # each orientation's 12 sheets spread over the range that crosses the target there, and
-    # every one of them hit the target (none wasted)
-    ranges = probe["ranges"]
-    assert len(ranges) == 2 and all(probe["first_sheet"] <= low < high <= probe["last_sheet"]
-                                    for low, high in ranges)
-    planned = {sheet for low, high in ranges for sheet in spread_sheets(low, high, 12)}
-    assert report["sheets"] == len(planned)
-    assert min(truth["sheets_sampled"]) >= probe["first_sheet"]
-    assert truth["ray_error_mm"] <= 0.05
-    assert truth["triangulation_error_mm"] <= 0.05
 
 
 def shifted_sheets(calibration, shift):

@@ -20,6 +20,8 @@ import sys
 import numpy as np
 import pytest
 
+from devices.plans.calibration import spread_sheets
+
 RESOLUTION = "640x480"
 SIZE_MM = 40.0
 ORIENTATIONS = "0,120,240"
@@ -169,3 +171,27 @@ def test_non_convex_mesh_file_from_three_orientations(pipeline):
     assert rms <= 0.001 * SIZE_MM
     assert coverage >= 0.90
     assert error.max() < 1.0                        # no shadow boundary taken for a surface
+
+
+@pytest.mark.slow
+def test_the_default_sheet_range_is_found_by_the_probe_and_meets_the_bars(pipeline,
+                                                                         default_calibration):
+    """The defaults: dots target at 0° and 180°, 12 sheets each, 640 × 480 — the calibration
+    the scans above are reconstructed with (recorded while they are: tests/app/conftest.py)."""
+    calibrated = default_calibration.result()
+    simulated, report = calibrated.simulated, calibrated.report
+    probe = simulated["sheet_probe"]
+    # the probe saw the sheets on the target at both orientations; the range spans them
+    assert all(len(seen) >= 2 for seen in probe["hits"].values())
+    assert 0 < probe["first_sheet"] < probe["last_sheet"] < 255
+    truth = report["ground_truth"]
+    # each orientation's 12 sheets spread over the range that crosses the target there, and
+    # every one of them hit the target (none wasted)
+    ranges = probe["ranges"]
+    assert len(ranges) == 2 and all(probe["first_sheet"] <= low < high <= probe["last_sheet"]
+                                    for low, high in ranges)
+    planned = {sheet for low, high in ranges for sheet in spread_sheets(low, high, 12)}
+    assert report["sheets"] == len(planned)
+    assert min(truth["sheets_sampled"]) >= probe["first_sheet"]
+    assert truth["ray_error_mm"] <= 0.05
+    assert truth["triangulation_error_mm"] <= 0.05

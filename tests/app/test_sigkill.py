@@ -30,7 +30,10 @@ REPO = Path(__file__).resolve().parents[2]
 FRAMES = 120
 SHEETS_ARGS = ["-p", f"sheets={FRAMES}"]
 POLL_S = 0.002
-START_TIMEOUT_S = 60.0
+# How long a child may take to reach its kill point: generous, since on a loaded machine (the
+# suite runs two workers, each starting children) a 320 × 240 sweep can slow to a crawl.
+START_TIMEOUT_S = 240.0
+pytestmark = pytest.mark.timeout(900)
 
 
 def ltstudio(*args: str) -> list[str]:

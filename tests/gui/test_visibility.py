@@ -12,6 +12,9 @@ by design (the full message is in the details pane beside it and in the row's to
 """
 from __future__ import annotations
 
+import os
+import re
+
 import pytest
 from PySide6.QtWidgets import (QHBoxLayout, QLabel, QMainWindow, QPushButton, QScrollArea,
                                QTreeWidget, QTreeWidgetItem, QVBoxLayout, QWidget)
@@ -48,7 +51,17 @@ def problems_at(qtbot, window, size: tuple[int, int], what: str) -> list[str]:
                      f"{window.width()}×{window.height()}")
     found += hidden_controls(window, scrolling=scrolling_areas(window),
                              elided=[(window.notification_panel.list, 2)])
+    save_screenshot(window, f"{what} {size[0]}x{size[1]}")
     return [f"{what} at {size[0]}×{size[1]}: {problem}" for problem in found]
+
+
+def save_screenshot(window, what: str) -> None:
+    """With LTSTUDIO_SCREENSHOTS=FOLDER, the window as checked, one PNG per page and size
+    (to look at what the checker saw)."""
+    folder = os.environ.get("LTSTUDIO_SCREENSHOTS")
+    if folder:
+        name = re.sub(r"[^A-Za-z0-9]+", "-", what).strip("-").lower()
+        window.grab().save(os.path.join(folder, f"{name}.png"))
 
 
 def assert_all_in_view(problems: list[str]) -> None:
