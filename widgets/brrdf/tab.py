@@ -16,7 +16,8 @@ from PySide6.QtCore import QSettings, Qt, QTimer, Signal
 from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QPushButton, QTabWidget,
                                QVBoxLayout, QWidget)
 
-from devices.workflows.brrdf import BUSY, BrrdfState, BrrdfWorkflow
+from devices.workflows.brrdf import (BUSY, GONIOMETER_PROFILE, BrrdfState, BrrdfWorkflow,
+                                    virtual_goniometer_profile)
 from widgets.brrdf.analysis_pages import PairsPage, PcaPage
 from widgets.brrdf.plan_pages import EstimatePage, SamplePage
 from widgets.brrdf.result_pages import PreviewsPage, ReconstructionPage
@@ -193,6 +194,19 @@ class BrrdfTab(WorkflowTab):
         source = self.model.device_source()
         self.devices_label.setText(f"Measurements run on {source.short}.")
         self.devices_label.setToolTip(source.text)
+        self.refresh_devices()
+
+    def refresh_devices(self, role: str = "") -> None:
+        """The "Devices used" box: the studio's devices, or the own virtual goniometer's."""
+        model = getattr(self, "model", None)         # the base class asks before the model is
+        if model is None or not model.device_source().own:
+            super().refresh_devices(role)
+            return
+        own = virtual_goniometer_profile("TEXTYELL", (64, 48), 0)
+        for name, label in self.device_labels.items():
+            label.setText(f"{own[name]['plugin']} — <i>the tab's own virtual goniometer</i>")
+            label.setToolTip(f"resources/profiles/{GONIOMETER_PROFILE}, connected while a "
+                             "measurement runs")
 
     def _show_state(self, state: BrrdfState) -> None:
         model = self.model
