@@ -13,15 +13,27 @@ import pyqtgraph as pg
 from PySide6.QtCore import QRectF, Qt
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
+from widgets.common.layout import wrapped
+
 #: Eigen-spectra shown (the first ones: the rest is mostly noise).
 SHOWN_COMPONENTS = 6
 COLUMNS = 3
 
 
-def _caption(text: str = "") -> QLabel:
-    label = QLabel(text)
-    label.setWordWrap(True)
-    return label
+def _curve(plot: pg.PlotWidget) -> pg.PlotDataItem:
+    """A curve of ``plot`` drawn as blue dots joined by a line."""
+    return plot.plot(pen=pg.mkPen("#1f5fbf", width=2), symbol="o", symbolSize=5,
+                     symbolBrush="#1f5fbf")
+
+
+def _lay_out(page: QWidget, caption: QLabel, *parts: tuple[QWidget, int]) -> None:
+    """``caption`` above ``parts`` side by side (each ``(widget, stretch)``)."""
+    row = QHBoxLayout()
+    for widget, stretch in parts:
+        row.addWidget(widget, stretch)
+    layout = QVBoxLayout(page)
+    layout.addWidget(caption)
+    layout.addLayout(row, 1)
 
 
 def _grid_rect(grid) -> QRectF:
@@ -62,18 +74,11 @@ class PcaPage(QWidget):
         self.energy_plot.setBackground("w")
         self.energy_plot.setLogMode(y=True)
         self.energy_plot.setLabel("bottom", "components")
-        self.energy_curve = self.energy_plot.plot(pen=pg.mkPen("#1f5fbf", width=2),
-                                                  symbol="o", symbolSize=5,
-                                                  symbolBrush="#1f5fbf")
-        self.caption = _caption("The PCA of the key angles appears once they are measured "
-                                "(the estimate shows its residual energy). Heat maps: λ_i "
-                                "across, λ_o up (nm).")
-        row = QHBoxLayout()
-        row.addWidget(self.maps, 3)
-        row.addWidget(self.energy_plot, 2)
-        layout = QVBoxLayout(self)
-        layout.addWidget(self.caption)
-        layout.addLayout(row, 1)
+        self.energy_curve = _curve(self.energy_plot)
+        self.caption = wrapped("The PCA of the key angles appears once they are measured "
+                               "(the estimate shows its residual energy). Heat maps: λ_i "
+                               "across, λ_o up (nm).")
+        _lay_out(self, self.caption, (self.maps, 3), (self.energy_plot, 2))
         self.view = None
 
     def show_energy(self, energy, source: str) -> None:
@@ -147,24 +152,18 @@ class PairsPage(QWidget):
         self.curve_plot.setBackground("w")
         self.curve_plot.setLabel("bottom", "pairs")
         self.curve_plot.setLabel("left", "relative RMS")
-        self.curve = self.curve_plot.plot(pen=pg.mkPen("#1f5fbf", width=2), symbol="o",
-                                          symbolSize=5, symbolBrush="#1f5fbf")
+        self.curve = _curve(self.curve_plot)
         self.chosen_line = pg.InfiniteLine(angle=90, pen=pg.mkPen("#e0501a", width=2))
         self.target_line = pg.InfiniteLine(angle=0, pen=pg.mkPen("#2a9d2a", style=Qt.DashLine))
         self.curve_plot.addItem(self.chosen_line)
         self.curve_plot.addItem(self.target_line)
         self.chosen_line.hide()
         self.target_line.hide()
-        self.caption = _caption("No pairs chosen yet: estimate the plan or measure the key "
-                                "angles. Grey: every pair (outlined: λ_o = λ_i, reflectance); "
-                                "orange: the pairs measured at the other angles, numbered in "
-                                "the order chosen.")
-        row = QHBoxLayout()
-        row.addWidget(self.grid_plot, 1)
-        row.addWidget(self.curve_plot, 1)
-        layout = QVBoxLayout(self)
-        layout.addWidget(self.caption)
-        layout.addLayout(row, 1)
+        self.caption = wrapped("No pairs chosen yet: estimate the plan or measure the key "
+                               "angles. Grey: every pair (outlined: λ_o = λ_i, reflectance); "
+                               "orange: the pairs measured at the other angles, numbered in "
+                               "the order chosen.")
+        _lay_out(self, self.caption, (self.grid_plot, 1), (self.curve_plot, 1))
 
     def show_pairs(self, grid, pairs: list[int], source: str, *, curve=None,
                    target_error: float | None = None, predicted_error: float | None = None

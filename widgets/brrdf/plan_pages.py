@@ -8,12 +8,12 @@ from __future__ import annotations
 import html
 import math
 
-from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QButtonGroup, QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout,
                                QGridLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
                                QPushButton, QRadioButton, QSpinBox, QVBoxLayout, QWidget)
 
 from devices.workflows.brrdf import BIN_CHOICES, DEFAULT_RESOLUTION, BrrdfSettings
+from widgets.common.layout import wrapped
 
 #: The virtual goniometer's image sizes offered (its default, smaller for a quick look).
 RESOLUTIONS = ((64, 48), (160, 120), (320, 240))
@@ -21,14 +21,6 @@ RESOLUTIONS = ((64, 48), (160, 120), (320, 240))
 ANGLE_STEPS = (("5° (specular)", 5.0), ("10°", 10.0))
 AS_TYPED = "as typed"
 N_PAIRS = 170
-
-
-def wrapped(text: str = "", rich: bool = False) -> QLabel:
-    label = QLabel(text)
-    label.setWordWrap(True)
-    if rich:
-        label.setTextFormat(Qt.RichText)
-    return label
 
 
 def material_names() -> list[str]:

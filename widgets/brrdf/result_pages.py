@@ -13,20 +13,13 @@ from PySide6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QLineEdit, QPushB
                                QVBoxLayout, QWidget)
 
 from widgets.brrdf.analysis_pages import keep_labels_inside
+from widgets.common.layout import main_beside_column, wrapped
 
 IMAGE_TITLES = ("reconstructed f̃", "ground truth f̃", "difference")
 REPRESENTATION_TITLES = {"bispectral": "bispectral", "spectral": "spectral BRDF",
                          "rgbxrgb": "RGB×RGB (integrated)",
                          "rgbxrgb-reduced": "RGB×RGB (reduced)", "rgb": "RGB"}
 ILLUMINANT_TITLES = {"D65": "D65", "blackbody:5600": "5600 K", "led:400": "400 nm LED"}
-
-
-def _label(text: str = "", rich: bool = False) -> QLabel:
-    label = QLabel(text)
-    label.setWordWrap(True)
-    if rich:
-        label.setTextFormat(Qt.RichText)
-    return label
 
 
 class ReconstructionPage(QWidget):
@@ -38,9 +31,11 @@ class ReconstructionPage(QWidget):
         self.angle_combo.setToolTip("the turntable angle compared (a non-key angle: its pairs "
                                     "were completed by the PCA)")
         self.pair_combo = QComboBox()
+        self.pair_combo.setMinimumContentsLength(22)     # "(520, 460) nm, measured"
+        self.pair_combo.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
         self.pair_combo.setToolTip("the wavelength pair shown (λ_o, λ_i); measured pairs are "
                                    "marked")
-        self.figures = _label(rich=True)
+        self.figures = wrapped(rich=True)
         self.figures.setTextInteractionFlags(Qt.TextSelectableByMouse)
         self.images = pg.GraphicsLayoutWidget()
         self.images.setBackground("w")
@@ -68,7 +63,7 @@ class ReconstructionPage(QWidget):
         self.export_button = QPushButton("Export matrix (BFC/CSV)…")
         self.reconstruct_button = QPushButton("Reconstruct again")
         self.reconstruct_button.setToolTip("with the table bins of the sample & plan page")
-        self.table_label = _label()
+        self.table_label = wrapped()
         self.table_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
         choose = QHBoxLayout()
         choose.addWidget(QLabel("Angle β:"))
@@ -90,12 +85,7 @@ class ReconstructionPage(QWidget):
         side.addWidget(self.figures)
         side.addWidget(self.table_label)
         side.addStretch(1)
-        figures = QWidget()
-        figures.setLayout(side)
-        figures.setMinimumWidth(280)
-        layout = QHBoxLayout(self)
-        layout.addLayout(left, 3)
-        layout.addWidget(figures, 2)
+        main_beside_column(self, left, side, min_width=280)
         self.comparison = None
         self.figures.setText("No reconstruction yet: it follows a complete measurement (or "
                              "open a session).")
@@ -186,8 +176,8 @@ class PreviewsPage(QWidget):
         from processing.brrdf.render import PREVIEW_ILLUMINANTS, REPRESENTATIONS
 
         super().__init__()
-        self.caption = _label("No previews yet: they follow a reconstruction, or press "
-                              "<i>Preview the sample</i> on the sample & plan page.", rich=True)
+        self.caption = wrapped("No previews yet: they follow a reconstruction, or press "
+                               "<i>Preview the sample</i> on the sample & plan page.", rich=True)
         self.grid = pg.GraphicsLayoutWidget()
         self.grid.setBackground("w")
         self.items: dict[tuple[str, str], pg.ImageItem] = {}

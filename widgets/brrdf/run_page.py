@@ -6,9 +6,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from PySide6.QtWidgets import (QFormLayout, QGroupBox, QHBoxLayout, QLabel, QProgressBar,
-                               QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QFormLayout, QGroupBox, QLabel, QProgressBar, QVBoxLayout,
+                               QWidget)
 
+from widgets.common.layout import main_beside_column
 from widgets.spacetime.live_view import LiveImageView
 
 
@@ -45,12 +46,7 @@ class RunPage(QWidget):
         column.addWidget(sparse_box)
         column.addWidget(self.step_label)
         column.addStretch(1)
-        side = QWidget()
-        side.setLayout(column)
-        side.setMinimumWidth(260)
-        layout = QHBoxLayout(self)
-        layout.addWidget(self.view, 3)
-        layout.addWidget(side, 2)
+        main_beside_column(self, self.view, column, min_width=260)
 
     def _frame_shown(self, index: int) -> None:
         """Scale the frame's brightness to itself (an HDR series spans 1 ms … 16 s: fixed

@@ -8,21 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
                                QHBoxLayout, QLabel, QLineEdit, QPushButton, QSizePolicy,
                                QSpinBox, QTabWidget, QVBoxLayout, QWidget)
 
 from devices.workflows.calibration import TARGET_KINDS
+from widgets.common.layout import wrapped
 from widgets.spacetime.live_view import LiveImageView
-
-
-def _label(text: str = "", rich: bool = False) -> QLabel:
-    label = QLabel(text)
-    label.setWordWrap(True)
-    if rich:
-        label.setTextFormat(Qt.RichText)
-    return label
 
 
 class TargetPage(QGroupBox):
@@ -50,11 +42,11 @@ class TargetPage(QGroupBox):
         self.mount_button = QPushButton("Mount target")
         self.to_capture_button = QPushButton("Next: capture →")
         self.refit_button = QPushButton("Re-fit a saved session…")
-        help_text = _label("Stand the target on the turntable, centred, its printed face towards "
-                           "the camera. On the virtual rig, <i>Mount target</i> puts it there; "
-                           "the live view then shows the grid it finds. The sheets are spread "
-                           "over the range that crosses the target, found by a short probe "
-                           "(or give the range by hand).", rich=True)
+        help_text = wrapped("Stand the target on the turntable, centred, its printed face "
+                            "towards the camera. On the virtual rig, <i>Mount target</i> puts "
+                            "it there; the live view then shows the grid it finds. The sheets "
+                            "are spread over the range that crosses the target, found by a short "
+                            "probe (or give the range by hand).", rich=True)
         form = QFormLayout(self)
         form.addRow(help_text)
         form.addRow("Target:", self.target_combo)
@@ -99,7 +91,7 @@ class CapturePage(QGroupBox):
         self.resume_button.setToolTip("continue the interrupted capture at its first unfinished "
                                       "step, in the same session")
         self.back_button = QPushButton("← Target")
-        self.detection_label = _label()
+        self.detection_label = wrapped()
         buttons = QHBoxLayout()
         for button in (self.back_button, self.capture_button, self.cancel_button,
                        self.resume_button):
@@ -120,7 +112,7 @@ class ResultsPage(QGroupBox):
 
     def __init__(self, default_path: str):
         super().__init__("3 · Results")
-        self.results_label = _label(rich=True)
+        self.results_label = wrapped(rich=True)
         self.path_edit = QLineEdit(default_path)
         self.browse_button = QPushButton("…")
         self.accept_button = QPushButton("Accept and save")
@@ -144,7 +136,7 @@ class ResultsPage(QGroupBox):
         self.sheet_plot.setLabel("bottom", "sheet index t")
         self.volume_page = QWidget()
         self.volume_box = QVBoxLayout(self.volume_page)
-        self.volume_label = _label("choose this page to build the calibrated volume in 3D")
+        self.volume_label = wrapped("choose this page to build the calibrated volume in 3D")
         self.volume_box.addWidget(self.volume_label)
         self.plots = QTabWidget()
         self.plots.addTab(self.residual_plot, "Ray residual")
@@ -190,8 +182,8 @@ class ValidationPage(QGroupBox):
         self.plot.setLabel("left", "points")
         self.plot.setMinimumHeight(220)
         self.plot.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Expanding)
-        self.label = _label("Stand the reference sphere on the turntable (on the virtual rig, "
-                            "Validate mounts it) and press Validate.", rich=True)
+        self.label = wrapped("Stand the reference sphere on the turntable (on the virtual rig, "
+                             "Validate mounts it) and press Validate.", rich=True)
         form = QFormLayout()
         form.addRow("Sphere diameter:", self.sphere_spin)
         buttons = QHBoxLayout()

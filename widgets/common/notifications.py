@@ -12,8 +12,10 @@ from dataclasses import dataclass, field
 
 from PySide6.QtCore import QObject, Qt, Signal
 from PySide6.QtGui import QBrush, QColor
-from PySide6.QtWidgets import (QHBoxLayout, QLabel, QPlainTextEdit, QPushButton, QSplitter,
-                               QTabWidget, QTreeWidget, QTreeWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QLabel, QPlainTextEdit, QPushButton, QSplitter, QTabWidget,
+                               QTreeWidget, QTreeWidgetItem, QWidget)
+
+from widgets.common.layout import summary_panel
 
 LEVEL_COLOURS = {"info": "#2b6cb0", "warning": "#b7791f", "error": "#c53030"}
 
@@ -98,9 +100,6 @@ class NotificationPanel(QWidget):
         self.summary = QLabel("No notifications")
         clear = QPushButton("Clear")
         clear.clicked.connect(self.clear)
-        top = QHBoxLayout()
-        top.addWidget(self.summary, 1)
-        top.addWidget(clear)
         splitter = QSplitter(Qt.Horizontal)
         splitter.addWidget(self.list)
         splitter.addWidget(self.details)
@@ -108,10 +107,7 @@ class NotificationPanel(QWidget):
         self.views = QTabWidget()
         self.views.addTab(splitter, "Notifications")
         self.views.addTab(self.log_view, "Log")
-        layout = QVBoxLayout(self)
-        layout.setContentsMargins(2, 2, 2, 2)
-        layout.addLayout(top)
-        layout.addWidget(self.views)
+        summary_panel(self, self.summary, clear, self.views)
         notifier.posted.connect(self.add)
         notifier.logged.connect(self.log_view.appendPlainText)
         self.list.currentItemChanged.connect(self._show_details)

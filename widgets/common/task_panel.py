@@ -10,6 +10,7 @@ from PySide6.QtCore import QSize, Qt
 from PySide6.QtWidgets import (QFrame, QHBoxLayout, QLabel, QProgressBar, QPushButton,
                                QScrollArea, QSizePolicy, QVBoxLayout, QWidget)
 
+from widgets.common.layout import summary_panel
 from widgets.common.tasks import Task, TaskManager
 
 STATE_TEXT = {"done": "done", "failed": "failed", "cancelled": "cancelled"}
@@ -135,13 +136,7 @@ class TaskPanel(QWidget):
         self.summary = QLabel("No tasks")
         clear = QPushButton("Clear finished")
         clear.clicked.connect(self.clear_finished)
-        top = QHBoxLayout()
-        top.addWidget(self.summary, 1)
-        top.addWidget(clear)
-        layout = QVBoxLayout(self)
-        layout.setContentsMargins(2, 2, 2, 2)
-        layout.addLayout(top)
-        layout.addWidget(scroll)
+        summary_panel(self, self.summary, clear, scroll)
         tasks.task_added.connect(self.add_task)
         tasks.task_finished.connect(self._update_summary)
         for task in tasks.tasks:
