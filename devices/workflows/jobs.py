@@ -80,17 +80,35 @@ class Jobs(Protocol):
         ...
 
 
-class _ThreadControl:
-    def __init__(self, job: "ThreadJob"):
-        self._job = job
+class JobControl:
+    """What a function submitted ``with_control`` gets: ``cancelled``, `raise_if_cancelled`
+    and `progress`.
+
+    ``cancel`` is set when the work is asked to stop; `raise_if_cancelled` then raises
+    ``error(name)``.
+    """
+
+    def __init__(self, name: str, cancel: threading.Event,
+                 error: type[Cancelled] = JobCancelled):
+        self._name, self._cancel_event, self._error = name, cancel, error
 
     @property
     def cancelled(self) -> bool:
-        return self._job._cancel.is_set()
+        return self._cancel_event.is_set()
 
     def raise_if_cancelled(self) -> None:
         if self.cancelled:
-            raise JobCancelled(self._job.name)
+            raise self._error(self._name)
+
+    def progress(self, fraction: float | None, message: str = "") -> None:
+        """Report ``fraction`` done (0…1, ``None``: busy) and what is being done."""
+        raise NotImplementedError
+
+
+class _ThreadControl(JobControl):
+    def __init__(self, job: "ThreadJob"):
+        super().__init__(job.name, job._cancel)
+        self._job = job
 
     def progress(self, fraction: float | None, message: str = "") -> None:
         self._job.fraction, self._job.message = fraction, message

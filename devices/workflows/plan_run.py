@@ -91,7 +91,25 @@ def activity_text(activity: tuple[str, float | None]) -> str:
     return description if fraction is None else f"{description} ({100 * fraction:.0f} %)"
 
 
-class PlanRun:
+class PausesARun:
+    """``pause``, ``resume`` and ``paused`` passed on to the run that `_paused_run` gives (a
+    `PlanRunner` or a `PlanRun`); any thread."""
+
+    def _paused_run(self) -> PlanRunner | PlanRun:
+        raise NotImplementedError
+
+    def pause(self) -> None:
+        self._paused_run().pause()
+
+    def resume(self) -> None:
+        self._paused_run().resume()
+
+    @property
+    def paused(self) -> bool:
+        return self._paused_run().paused
+
+
+class PlanRun(PausesARun):
     """One run of a plan on the devices of ``manager``.
 
     Parameters
@@ -156,19 +174,12 @@ class PlanRun:
         otherwise ``None``. Any thread."""
         return self._activity
 
-    # control from any thread
-    def pause(self) -> None:
-        self.runner.pause()
-
-    def resume(self) -> None:
-        self.runner.resume()
+    # control from any thread (pause, resume, paused: `PausesARun`)
+    def _paused_run(self) -> PlanRunner:
+        return self.runner
 
     def cancel(self) -> None:
         self.runner.cancel()
-
-    @property
-    def paused(self) -> bool:
-        return self.runner.paused
 
     def __call__(self, control=None) -> RunOutcome:
         """Run the plan (on a worker thread); progress goes to ``control.progress``.

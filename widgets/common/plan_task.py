@@ -16,7 +16,7 @@ from devices.acquisition import Acquisition
 from devices.plans.runner import PlanRunner
 from devices.plans.steps import Step
 from devices.protocols import Frame
-from devices.workflows.plan_run import LatestFrame, PlanRun, plan_job
+from devices.workflows.plan_run import LatestFrame, PausesARun, PlanRun, plan_job
 from widgets.common.context import StudioContext
 from widgets.common.tasks import Task
 
@@ -24,7 +24,7 @@ __all__ = ["LatestFrame", "PlanTask", "plan_job", "submit_plan"]
 
 
 @dataclass
-class PlanTask:
+class PlanTask(PausesARun):
     task: Task
     run: PlanRun
 
@@ -36,15 +36,8 @@ class PlanTask:
     def latest_frame(self) -> LatestFrame:
         return self.run.latest_frame
 
-    def pause(self) -> None:
-        self.run.pause()
-
-    def resume(self) -> None:
-        self.run.resume()
-
-    @property
-    def paused(self) -> bool:
-        return self.run.paused
+    def _paused_run(self) -> PlanRun:
+        return self.run
 
 
 def submit_plan(context: StudioContext, plan: Acquisition | Iterable[Step], *,

@@ -26,6 +26,7 @@ from typing import Any
 
 from PySide6.QtCore import QObject, Signal
 
+from devices.workflows.jobs import JobControl
 from processing.cancellation import Cancelled
 
 log = logging.getLogger(__name__)
@@ -47,19 +48,12 @@ class TaskCancelled(Cancelled):
     """Raised inside a plain-function task that checks `TaskControl.raise_if_cancelled`."""
 
 
-class TaskControl:
+class TaskControl(JobControl):
     """Handed to task functions submitted with ``with_control=True``: progress and cancel."""
 
     def __init__(self, task: "Task"):
+        super().__init__(task.name, task._cancel_event, TaskCancelled)
         self._task = task
-
-    @property
-    def cancelled(self) -> bool:
-        return self._task._cancel_event.is_set()
-
-    def raise_if_cancelled(self) -> None:
-        if self.cancelled:
-            raise TaskCancelled(self._task.name)
 
     def progress(self, fraction: float | None, message: str = "") -> None:
         self._task.progress.emit(-1.0 if fraction is None else float(fraction), message)
