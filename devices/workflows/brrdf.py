@@ -348,6 +348,28 @@ class BrrdfWorkflow(WorkflowModel):
         run = self._run
         return None if run is None else run.activity
 
+    def _plan_options(self, stage: str) -> dict[str, Any] | None:
+        """The ``brrdf`` plan options of the settings, or None: the failure of ``stage`` said
+        which setting the plan cannot take."""
+        try:
+            return plan_options(self.settings)
+        except BrrdfSetupError as exc:
+            self._fail(str(exc), stage=stage)
+            return None
+
+    def _submit(self, work, name: str, on_done, *, what: str, stage: str, prefix: str = "",
+                state: BrrdfState | None = None, cancelled: str | None = None,
+                **options: Any) -> None:
+        """Run ``work`` as the job ``name``. Its failure is reported once, in one line:
+        ``prefix`` and the error (`_one_line` ``what``) for ``stage``, resting in ``state``
+        (``None``: where the model is); a cancel says ``cancelled`` the same way, if given."""
+        if cancelled is not None:
+            options["on_cancelled"] = lambda: self._fail(cancelled, state, stage=stage)
+        self.jobs.submit(work, name=name, on_done=on_done,
+                         on_error=lambda exc: self._fail(f"{prefix}{_one_line(exc, what)}",
+                                                         state, stage=stage),
+                         report_errors=False, **options)
+
     # devices -------------------------------------------------------------------------------------
     def _studio_goniometer_camera(self):
         """The studio's camera if it is a connected goniometer camera, else None."""
@@ -414,21 +436,15 @@ class BrrdfWorkflow(WorkflowModel):
                       f"{info['excitation_nm'][1]:g} nm)")
             self.material_changed.emit({**info, "spec": spec})
 
-        self.jobs.submit(check, name="BRRDF: read the material", on_done=chosen,
-                         on_error=lambda exc: self._fail(
-                             _one_line(exc, "material"), stage="material"),
-                         report_errors=False)
+        self._submit(check, "BRRDF: read the material", chosen, what="material",
+                     stage="material")
 
     # estimate ------------------------------------------------------------------------------------
     def start_estimate(self, key_session: str | Path | None = None) -> None:
         """Estimate the plan: from the chosen material as a prior on a small virtual goniometer,
         or from the key angles of a recorded session (``key_session``)."""
-        if self.busy:
-            return
-        try:
-            options = plan_options(self.settings)
-        except BrrdfSetupError as exc:
-            self._fail(str(exc), stage="estimate")
+        options = None if self.busy else self._plan_options("estimate")
+        if options is None:
             return
         material, seed = self.settings.material, int(self.settings.seed)
 
@@ -473,25 +489,17 @@ class BrrdfWorkflow(WorkflowModel):
 
         self._set_state(BrrdfState.PLANNING)
         self._say(f"estimating the plan ({source}) …")
-        self.jobs.submit(from_prior if key_session is None else from_session,
-                         name="BRRDF: estimate the plan", with_control=True, on_done=done,
-                         cancel_hook=lambda: [runner.cancel() for runner in runners],
-                         on_progress=self._forward_progress,
-                         on_error=lambda exc: self._fail(
-                             _one_line(exc, "estimate"), previous, stage="estimate"),
-                         on_cancelled=lambda: self._fail("estimate cancelled", previous,
-                                                         stage="estimate"),
-                         report_errors=False)
+        self._submit(from_prior if key_session is None else from_session,
+                     "BRRDF: estimate the plan", done, what="estimate", stage="estimate",
+                     state=previous, cancelled="estimate cancelled", with_control=True,
+                     cancel_hook=lambda: [runner.cancel() for runner in runners],
+                     on_progress=self._forward_progress)
 
     # measurement ---------------------------------------------------------------------------------
     def start_measurement(self) -> None:
         """Capture the Spectralon, then record the adaptive plan into a new session."""
-        if self.busy:
-            return
-        try:
-            options = plan_options(self.settings)
-        except BrrdfSetupError as exc:
-            self._fail(str(exc), stage="measurement")
+        options = None if self.busy else self._plan_options("measurement")
+        if options is None:
             return
         source = self.device_source()
         settings = self.settings
@@ -511,16 +519,12 @@ class BrrdfWorkflow(WorkflowModel):
         self._clear_results()
         self._set_state(BrrdfState.CALIBRATING)
         self._say(f"spectral calibration on {source.text}: the Spectralon at every pair …")
-        self.jobs.submit(prepare, name="BRRDF: spectral calibration", with_control=True,
-                         on_done=self._prepared,
-                         on_error=lambda exc: self._fail(
-                             f"measurement not started: {_one_line(exc, 'calibration')}",
-                             previous, stage="measurement"),
-                         on_cancelled=lambda: self._fail("spectral calibration cancelled; "
-                                                         "nothing was recorded", previous,
-                                                         stage="measurement"),
-                         on_progress=self._forward_progress, cancel_hook=cancel_calibration,
-                         report_errors=False)
+        self._submit(prepare, "BRRDF: spectral calibration", self._prepared,
+                     what="calibration", prefix="measurement not started: ",
+                     stage="measurement", state=previous,
+                     cancelled="spectral calibration cancelled; nothing was recorded",
+                     with_control=True, on_progress=self._forward_progress,
+                     cancel_hook=cancel_calibration)
 
     def _prepare(self, control, source: DeviceSource, sample: str, mapping, options, runner
                  ) -> Prepared:
@@ -658,9 +662,7 @@ class BrrdfWorkflow(WorkflowModel):
         self._cancel_run(BrrdfState.MEASURING)
 
     def _measured(self, outcome) -> None:
-        self._run = None
-        if not outcome.completed:
-            self._interrupted(outcome.status)
+        if not self._run_completed(outcome, self._interrupted):
             return
         self._say(f"measurement complete: {self.session}; reconstructing …")
         self._reconstruct(self.session)
@@ -718,11 +720,9 @@ class BrrdfWorkflow(WorkflowModel):
 
         self._set_state(BrrdfState.CALIBRATING)
         self._say(f"resuming {path} on {source.text} …")
-        self.jobs.submit(prepare, name="BRRDF: resume the measurement", on_done=prepared,
-                         on_error=lambda exc: self._fail(
-                             f"cannot resume {path}: {_one_line(exc, 'resume')}",
-                             BrrdfState.INTERRUPTED, stage="measurement"),
-                         report_errors=False)
+        self._submit(prepare, "BRRDF: resume the measurement", prepared, what="resume",
+                     prefix=f"cannot resume {path}: ", stage="measurement",
+                     state=BrrdfState.INTERRUPTED)
 
     # sessions ------------------------------------------------------------------------------------
     def open_session(self, path: str | Path) -> None:
@@ -730,7 +730,6 @@ class BrrdfWorkflow(WorkflowModel):
         if self.busy:
             return
         path = Path(path)
-        previous = self.state
 
         def check():
             from processing.io.session import open_session
@@ -752,10 +751,8 @@ class BrrdfWorkflow(WorkflowModel):
             self._say(f"{path}: interrupted after {steps} steps; press Resume to continue it")
             self._show_session_pca(path)
 
-        self.jobs.submit(check, name="BRRDF: open the session", on_done=opened,
-                         on_error=lambda exc: self._fail(_one_line(exc, "session"), previous,
-                                                         stage="session"),
-                         report_errors=False)
+        self._submit(check, "BRRDF: open the session", opened, what="session",
+                     stage="session", state=self.state)
 
     def _show_session_pca(self, path: Path | None) -> None:
         """The key angles' PCA of an interrupted session, if the plan got that far."""
@@ -794,14 +791,11 @@ class BrrdfWorkflow(WorkflowModel):
 
         self._set_state(BrrdfState.RECONSTRUCTING)
         self._say(f"reconstructing {path} ({bins}³ bins) …")
-        self.jobs.submit(work, name="BRRDF: reconstruction", with_control=True,
-                         on_done=self._reconstructed,
-                         on_error=lambda exc: self._fail(
-                             f"reconstruction failed: {_one_line(exc, 'reconstruction')}",
-                             previous, stage="reconstruction"),
-                         on_cancelled=lambda: self._fail("reconstruction cancelled", previous,
-                                                         stage="reconstruction"),
-                         on_progress=self._forward_progress, report_errors=False)
+        self._submit(work, "BRRDF: reconstruction", self._reconstructed,
+                     what="reconstruction", prefix="reconstruction failed: ",
+                     stage="reconstruction", state=previous,
+                     cancelled="reconstruction cancelled", with_control=True,
+                     on_progress=self._forward_progress)
 
     def _reconstructed(self, outcome: ReconstructionOutcome) -> None:
         self.outcome = outcome
@@ -838,18 +832,15 @@ class BrrdfWorkflow(WorkflowModel):
             self.comparison = comparison
             self.compared.emit(comparison)
 
-        self.jobs.submit(lambda: compare_angle(params, table, float(beta_deg), material),
-                         name="BRRDF: compare with the truth", on_done=done,
-                         on_error=lambda exc: self._fail(_one_line(exc, "comparison"),
-                                                         stage="reconstruction"),
-                         report_errors=False)
+        self._submit(lambda: compare_angle(params, table, float(beta_deg), material),
+                     "BRRDF: compare with the truth", done, what="comparison",
+                     stage="reconstruction")
 
     def open_table(self, path: str | Path) -> None:
         """Show a ``BRRDF.zarr`` (previews, export)."""
         if self.busy:
             return
         path = Path(path)
-        previous = self.state
 
         def read():
             from processing.brrdf.store import read_brrdf
@@ -862,10 +853,8 @@ class BrrdfWorkflow(WorkflowModel):
                       "pairs; rendering previews …")
             self._render(table, f"the BRRDF table {path.name}")
 
-        self.jobs.submit(read, name="BRRDF: open the table", on_done=opened,
-                         on_error=lambda exc: self._fail(_one_line(exc, "table"), previous,
-                                                         stage="session"),
-                         report_errors=False)
+        self._submit(read, "BRRDF: open the table", opened, what="table", stage="session",
+                     state=self.state)
 
     # previews and export -------------------------------------------------------------------------
     def preview_material(self) -> None:
@@ -895,14 +884,10 @@ class BrrdfWorkflow(WorkflowModel):
             self.previews_ready.emit(previews)
 
         self._set_state(BrrdfState.RENDERING)
-        self.jobs.submit(work, name="BRRDF: rendering previews", with_control=True,
-                         on_done=done,
-                         on_error=lambda exc: self._fail(
-                             f"previews failed: {_one_line(exc, 'previews')}", after,
-                             stage="previews"),
-                         on_cancelled=lambda: self._fail("previews cancelled", after,
-                                                         stage="previews"),
-                         on_progress=self._forward_progress, report_errors=False)
+        self._submit(work, "BRRDF: rendering previews", done, what="previews",
+                     prefix="previews failed: ", stage="previews", state=after,
+                     cancelled="previews cancelled", with_control=True,
+                     on_progress=self._forward_progress)
 
     def export(self, angles: str, path: str | Path) -> None:
         """Write the table's reradiation matrix at ``angles`` ("θ_o,θ_i,φ_d" degrees) to
@@ -922,12 +907,9 @@ class BrrdfWorkflow(WorkflowModel):
             self._say(f"reradiation matrix at θ_o, θ_i, φ_d = {angles} ° written to {written}")
             self.exported.emit(str(written))
 
-        self.jobs.submit(lambda: export_matrix(table, radians, path, source=source),
-                         name="BRRDF: export a reradiation matrix", on_done=done,
-                         on_error=lambda exc: self._fail(f"not exported: "
-                                                         f"{_one_line(exc, 'export')}",
-                                                         stage="export"),
-                         report_errors=False)
+        self._submit(lambda: export_matrix(table, radians, path, source=source),
+                     "BRRDF: export a reradiation matrix", done, what="export",
+                     prefix="not exported: ", stage="export")
 
     # lifetime ------------------------------------------------------------------------------------
     def _clear_results(self) -> None:

@@ -419,9 +419,7 @@ class CalibrationWorkflow(WorkflowModel):
         self._cancel_run(CalibrationState.CAPTURING)
 
     def _capture_done(self, outcome) -> None:
-        self._run = None
-        if not outcome.completed:
-            self._capture_stopped(outcome.status)
+        if not self._run_completed(outcome, self._capture_stopped):
             return
         from processing.io.session import open_session
 

@@ -7,6 +7,7 @@ busy, whether an interrupted run can resume, how a run is cancelled and how it s
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from pathlib import Path
 from typing import ClassVar
 
@@ -74,6 +75,15 @@ class WorkflowModel:
         """Stop the run at its next step, if one records in state ``running``."""
         if self._run is not None and self.state is running:
             self._run.cancel()
+
+    def _run_completed(self, outcome, stopped: Callable[[str], None]) -> bool:
+        """The run ended with ``outcome`` (a `RunOutcome`): whether it completed; if not,
+        ``stopped(outcome.status)`` has said how it stopped."""
+        self._run = None
+        if outcome.completed:
+            return True
+        stopped(outcome.status)
+        return False
 
     def _run_stopped(self, what: str, how: str, reason: str, advice: str, *, stage: str
                      ) -> None:
