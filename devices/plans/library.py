@@ -14,7 +14,7 @@ import inspect
 import json
 import math
 from collections import Counter
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -252,23 +252,31 @@ def dry_result(step: Step, captures_so_far: int) -> StepResult:
     return None
 
 
-def list_plan(plan: Iterable[Step]) -> list[Step]:
-    """The steps of a plan as a dry run sees them (stand-in readings for adaptive plans)."""
+def walk_plan(plan: Iterable[Step], result_of: Callable[[int, Step, int], StepResult]
+              ) -> Iterator[Step]:
+    """The steps of ``plan`` without devices: step ``index`` is sent back the result
+    ``result_of(index, step, captures_so_far)`` (computed before the step is yielded). The plan
+    is closed when the walk is (close it, e.g. with `contextlib.closing`, to stop early)."""
     generator = as_plan(plan)
-    steps: list[Step] = []
     result: StepResult = None
-    captures = 0
+    index = captures = 0
     try:
         while True:
             try:
                 step = generator.send(result)
             except StopIteration:
-                return steps
-            steps.append(step)
-            result = dry_result(step, captures)
+                return
+            result = result_of(index, step, captures)
             captures += isinstance(step, Capture)
+            index += 1
+            yield step
     finally:
         generator.close()
+
+
+def list_plan(plan: Iterable[Step]) -> list[Step]:
+    """The steps of a plan as a dry run sees them (stand-in readings for adaptive plans)."""
+    return list(walk_plan(plan, lambda _index, step, captures: dry_result(step, captures)))
 
 
 def dry_run(plan: Iterable[Step], timing: DeviceTiming = DeviceTiming()) -> PlanSummary:

@@ -18,11 +18,12 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Iterable
+from contextlib import closing
 from dataclasses import dataclass
 from typing import Any
 
 from devices.plans.library import (DeviceTiming, PlanSpec, dry_result, dry_run, make_plan,
-                                   normalize_spec)
+                                   normalize_spec, walk_plan)
 from devices.plans.steps import Capture, Decision, Step
 
 GONIOMETER_PROFILE = "goniometer.toml"
@@ -205,33 +206,24 @@ def plan_from_key_session(reader) -> PlanEstimate:
         raise ValueError(f"{reader.path}: not a PCA-steered BRRDF measurement (plan "
                          f"{spec.name!r})")
     replay = StepReplay.from_session(reader)
-    generator = make_plan(spec)
+
+    def result_of(index: int, step: Step, captures: int):
+        if index < len(replay):
+            replay.check(index, step)
+            return replay.result(index, step)
+        return dry_result(step, captures)
+
     steps: list[Step] = []
     decision = None
-    result = None
-    captures = 0
-    try:
-        while True:
-            try:
-                step = generator.send(result)
-            except StopIteration:
-                break
-            index = len(steps)
+    with closing(walk_plan(make_plan(spec), result_of)) as walk:
+        for step in walk:
             steps.append(step)
-            if index < len(replay):
-                replay.check(index, step)
-                result = replay.result(index, step)
-            else:
-                result = dry_result(step, captures)
-            captures += isinstance(step, Capture)
             if isinstance(step, Decision) and step.name == "pca":
                 if step.estimated:
                     raise ValueError(f"{reader.path}: the key angles are not all measured "
                                      f"({len(replay)} steps logged): measure them first "
                                      "(session resume)")
                 decision = step.value
-    finally:
-        generator.close()
     if decision is None:
         raise ValueError(f"{reader.path}: the session has no key-angle captures to plan from")
     return _estimate(spec.params, steps, decision, True)
