@@ -1,20 +1,15 @@
 """Checks every plugin applies to its profile settings and arguments (errors name the value)."""
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
+
+from processing.numbers import finite_number
 
 
 def require_finite(name: str, value: float) -> float:
     """``float(value)``, or `ValueError` naming ``name`` when it is not a finite number."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return number
+    return finite_number(name, value)
 
 
 def reject_unknown_settings(plugin_name: str, settings: Mapping[str, Any],

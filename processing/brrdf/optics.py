@@ -62,6 +62,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from processing.brrdf.errors import BrrdfError
+from processing.numbers import finite_number
 
 #: The fine wavelength grid of the spectral chain (nm).
 STEP_NM = 2.0
@@ -322,10 +323,4 @@ def white_response(emission_nm: float | None, excitation_nm: float | None, sourc
 
 
 def _finite(name: str, value: float) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise BrrdfError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise BrrdfError(f"{name} must be finite, got {value!r}")
-    return number
+    return finite_number(name, value, BrrdfError)
