@@ -36,6 +36,7 @@ from processing.brrdf.errors import BrrdfError
 from processing.brrdf.grid import BispectralGrid
 from processing.brrdf.table import AXIS_MAX, AXIS_NAMES, BrrdfTable
 from processing.io.files import one_line
+from processing.io.zarr_group import read_group_attributes
 from processing.version import SOFTWARE, software_version
 
 STORE_FORMAT = "ltstudio-brrdf"
@@ -160,23 +161,12 @@ def _sync_tree(folder: Path) -> None:
 
 
 def _attributes(path: Path) -> dict[str, Any]:
-    meta_path = path / "zarr.json"
     if not path.exists():
         raise BrrdfError(f"{path}: no such BRRDF store")
     if not path.is_dir():
         raise BrrdfError(f"{path}: is a file, not a BRRDF store (a .zarr folder)")
-    if not meta_path.is_file():
-        if (path / ".zgroup").is_file():
-            raise BrrdfError(f"{path}: a Zarr v2 group; BRRDF stores are Zarr v3 (zarr.json)")
-        raise BrrdfError(f"{meta_path}: missing — {path} is not a BRRDF store")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise BrrdfError(f"{meta_path}: not readable JSON ({one_line(exc)})") from None
-    if (not isinstance(meta, dict) or meta.get("zarr_format") != 3
-            or meta.get("node_type") != "group"):
-        raise BrrdfError(f"{meta_path}: expected a Zarr v3 group (zarr_format 3, node_type group)")
-    attrs = meta.get("attributes")
+    meta_path, attrs = read_group_attributes(path, BrrdfError, kinds="BRRDF stores",
+                                             kind="a BRRDF store")
     if not isinstance(attrs, dict) or attrs.get("format") != STORE_FORMAT:
         found = attrs.get("format") if isinstance(attrs, dict) else None
         raise BrrdfError(f"{meta_path}: attribute 'format' is {found!r}, not {STORE_FORMAT!r} — "

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import zarr
 
+from processing.io.zarr_group import read_group_attributes
 from processing.version import SOFTWARE, software_version
 
 try:  # advisory lock so two processes never write one session; released when a process dies
@@ -188,20 +189,8 @@ def read_step_log(path: str | Path) -> StepLog:
 
 
 def _read_group_attributes(path: Path) -> dict[str, Any]:
-    meta_path = path / "zarr.json"
-    if not meta_path.is_file():
-        if (path / ".zgroup").is_file():
-            raise SessionError(f"{path}: a Zarr v2 group; sessions are Zarr v3 (zarr.json)")
-        raise SessionError(f"{meta_path}: missing — {path} is not a session folder")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise SessionError(f"{meta_path}: not readable JSON ({exc})") from None
-    if (not isinstance(meta, dict) or meta.get("zarr_format") != 3
-            or meta.get("node_type") != "group"):
-        raise SessionError(f"{meta_path}: expected a Zarr v3 group "
-                           "(zarr_format 3, node_type group)")
-    attrs = meta.get("attributes")
+    meta_path, attrs = read_group_attributes(path, SessionError, kinds="sessions",
+                                             kind="a session folder")
     if not isinstance(attrs, dict) or attrs.get("software") != SOFTWARE:
         raise SessionError(f"{meta_path}: attribute 'software' is not {SOFTWARE!r} — "
                            "not a Light Transport Studio session")
