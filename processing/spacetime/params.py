@@ -15,6 +15,10 @@ class DetectionError(ValueError):
     """Bad detection parameters, bad input stacks, or a sweep where nothing was found."""
 
 
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 @dataclass(frozen=True)
 class DetectionParams:
     """Parameters of `detect_surface` (intensities in camera counts, t in frames).
@@ -89,23 +93,21 @@ class DetectionParams:
             raise DetectionError(f"parameter laser_direction must be two finite numbers, not "
                                  f"both 0, got {self.laser_direction!r}")
         object.__setattr__(self, "laser_direction", (float(direction[0]), float(direction[1])))
-        if isinstance(self.n_min, bool) or not isinstance(self.n_min, int) or self.n_min < 0:
-            raise DetectionError(f"parameter n_min must be an integer ≥ 0, got {self.n_min!r}")
-        if isinstance(self.relit_frames, bool) or not isinstance(self.relit_frames, int) \
-                or not 0 <= self.relit_frames <= 255:
-            raise DetectionError(f"parameter relit_frames must be an integer within 0 … 255, "
-                                 f"got {self.relit_frames!r}")
-        if isinstance(self.edge_trim, bool) or not isinstance(self.edge_trim, int) \
-                or not 0 <= self.edge_trim <= 16:
-            raise DetectionError(f"parameter edge_trim must be an integer within 0 … 16, "
-                                 f"got {self.edge_trim!r}")
-        if self.segment_mode not in SEGMENT_MODES:
-            raise DetectionError(f"parameter segment_mode must be one of {SEGMENT_MODES}, "
-                                 f"got {self.segment_mode!r}")
+        self._require("n_min", _is_int(self.n_min) and self.n_min >= 0, "an integer ≥ 0")
+        self._require("relit_frames", _is_int(self.relit_frames) and 0 <= self.relit_frames <= 255,
+                      "an integer within 0 … 255")
+        self._require("edge_trim", _is_int(self.edge_trim) and 0 <= self.edge_trim <= 16,
+                      "an integer within 0 … 16")
+        self._require("segment_mode", self.segment_mode in SEGMENT_MODES,
+                      f"one of {SEGMENT_MODES}")
         for name in ("median", "monotonic"):
-            if not isinstance(getattr(self, name), bool):
-                raise DetectionError(f"parameter {name} must be true or false, "
-                                     f"got {getattr(self, name)!r}")
+            self._require(name, isinstance(getattr(self, name), bool), "true or false")
+
+    def _require(self, name: str, ok: bool, requirement: str) -> None:
+        """Refuse parameter ``name`` unless ``ok``, saying what it must be and what it got."""
+        if not ok:
+            raise DetectionError(f"parameter {name} must be {requirement}, "
+                                 f"got {getattr(self, name)!r}")
 
     @property
     def laser_unit(self) -> tuple[float, float]:
