@@ -11,6 +11,7 @@ from app import __version__
 from app.tabs import TABS, TabSpec
 from widgets.common.context import StudioContext
 from widgets.common.device_panel import DevicePanel
+from widgets.common.gui_gc import GuiThreadCollection
 from widgets.common.notifications import NotificationPanel
 from widgets.common.task_panel import TaskPanel
 
@@ -21,6 +22,7 @@ class MainWindow(QMainWindow):
     def __init__(self, context: StudioContext, tabs: tuple[TabSpec, ...] = TABS,
                  remember_layout: bool = True):
         super().__init__()
+        self._collection = GuiThreadCollection()      # gc only on the GUI thread (gui_gc.py)
         self.remember_layout = remember_layout
         self.context = context
         self.setWindowTitle(f"Light Transport Studio — {context.devices.profile.name}")
@@ -136,4 +138,5 @@ class MainWindow(QMainWindow):
         self.save_settings()
         for tab in self.tabs:        # each tab stops its streams and timers, closes its views
             tab.close()
+        self._collection.stop()
         super().closeEvent(event)

@@ -29,10 +29,16 @@ def test_device_panel_shows_every_role_connected_on_virtual_profile(studio):
         assert item.text(2) == slot.config.plugin
         assert item.text(3) == slot.config.url
         assert item.text(1) == "connected", f"{role}: {slot.error}"
-    # every tab's "devices used" label reflects the same state
+    # every tab's "devices used" label reflects the same state — but the BRRDF tab's: the
+    # virtual rig has no goniometer camera, so that tab measures on its own goniometer
     for tab in studio.tabs:
         for role, label in tab.device_labels.items():
-            assert "connected" in label.text()
+            if tab.key == "brrdf":
+                assert "the tab's own virtual goniometer" in label.text()
+                assert label.text().startswith("sim-gonio-camera" if role == "camera" else
+                                               studio.context.devices.slot(role).config.plugin)
+            else:
+                assert "connected" in label.text()
 
 
 def test_device_panel_lists_plugins_with_health(studio):

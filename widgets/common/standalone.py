@@ -10,6 +10,7 @@ from PySide6.QtWidgets import QApplication
 
 from devices.errors import ProfileError
 from widgets.common.context import build_context
+from widgets.common.gui_gc import GuiThreadCollection
 
 
 def run_standalone(tab_cls, argv: list[str] | None = None) -> int:
@@ -25,6 +26,7 @@ def run_standalone(tab_cls, argv: list[str] | None = None) -> int:
     except ProfileError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
+    collection = GuiThreadCollection()              # gc only on the GUI thread (gui_gc.py)
     tab = tab_cls(context)
     tab.setWindowTitle(f"{tab.title} — Light Transport Studio")
     tab.resize(1000, 700)
@@ -41,4 +43,5 @@ def run_standalone(tab_cls, argv: list[str] | None = None) -> int:
     context.devices.connect_all()
     code = app.exec()
     context.shutdown()
+    collection.stop()
     return code
