@@ -305,13 +305,9 @@ class BrrdfWorkflow(WorkflowModel):
 
     def __init__(self, studio: StudioState, jobs: Jobs, *, sessions_root: str | None = None,
                  virtual_profile: dict[str, Any] | None = None):
-        self.studio = studio
-        self.jobs = jobs
-        self.sessions_root = sessions_root
+        super().__init__("brrdf", BrrdfState.SETUP, studio, jobs, sessions_root=sessions_root)
         self.virtual_profile = virtual_profile          # the own goniometer's base profile
         self.settings = BrrdfSettings()
-        super().__init__("brrdf", BrrdfState.SETUP)
-        self.progress = Signal("brrdf.progress")
         self.material_changed = Signal("brrdf.material_changed")
         self.estimated = Signal("brrdf.estimated")
         self.pairs_decided = Signal("brrdf.pairs_decided")

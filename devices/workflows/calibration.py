@@ -137,12 +137,9 @@ class CalibrationWorkflow(WorkflowModel):
     INTERRUPTED_STATE = CalibrationState.INTERRUPTED
 
     def __init__(self, studio: StudioState, jobs: Jobs, *, sessions_root: str | None = None):
-        self.studio = studio
-        self.jobs = jobs
-        self.sessions_root = sessions_root
+        super().__init__("calibration", CalibrationState.SETUP, studio, jobs,
+                         sessions_root=sessions_root)
         self.settings = CaptureSettings()
-        super().__init__("calibration", CalibrationState.SETUP)
-        self.progress = Signal("calibration.progress")
         self.grid_detected = Signal("calibration.grid_detected")
         self.fitted = Signal("calibration.fitted")
         self.saved = Signal("calibration.saved")

@@ -12,13 +12,16 @@ from pathlib import Path
 from typing import ClassVar
 
 from devices.workflows.events import Signal
+from devices.workflows.jobs import Jobs
 from devices.workflows.plan_run import PlanRun
+from devices.workflows.studio import StudioState
 
 
 class WorkflowModel:
     """State, messages and the session's plan run of a workflow model.
 
-    Signals: ``state_changed(state)``, ``message(text, is_error)``, ``failed(stage, text)``.
+    Signals: ``state_changed(state)``, ``message(text, is_error)``, ``failed(stage, text)``,
+    ``progress(fraction or None, text)``.
 
     Parameters
     ----------
@@ -26,6 +29,10 @@ class WorkflowModel:
         The signals' name prefix (``"brrdf"``: ``brrdf.state_changed``, …).
     state
         The initial state.
+    studio, jobs
+        What the tabs share (`StudioState`), and how long work runs (`Jobs`).
+    sessions_root
+        Where new sessions go (default: the user's sessions folder).
 
     Subclasses set `BUSY_STATES` (a new run is refused in them) and `INTERRUPTED_STATE` (a
     stopped run rests there and can resume in `session`).
@@ -34,11 +41,16 @@ class WorkflowModel:
     BUSY_STATES: ClassVar[frozenset[enum.Enum]] = frozenset()
     INTERRUPTED_STATE: ClassVar[enum.Enum | None] = None
 
-    def __init__(self, name: str, state: enum.Enum):
+    def __init__(self, name: str, state: enum.Enum, studio: StudioState, jobs: Jobs, *,
+                 sessions_root: str | None = None):
+        self.studio = studio
+        self.jobs = jobs
+        self.sessions_root = sessions_root                # None: the user's sessions folder
         self.state = state
         self.state_changed = Signal(f"{name}.state_changed")
         self.message = Signal(f"{name}.message")
         self.failed = Signal(f"{name}.failed")      # (stage, text): what failed, why
+        self.progress = Signal(f"{name}.progress")  # (fraction or None, text)
         self.session: Path | None = None            # the run's session (for resume)
         self._run: PlanRun | None = None
 

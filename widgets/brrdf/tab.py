@@ -23,6 +23,7 @@ from widgets.brrdf.plan_pages import EstimatePage, SamplePage
 from widgets.brrdf.result_pages import PreviewsPage, ReconstructionPage
 from widgets.brrdf.run_page import RunPage
 from widgets.common.jobs import on_gui_thread
+from widgets.common.settings_fields import restore_fields, save_fields
 from widgets.common.workflow_tab import WorkflowTab
 
 PROGRESS_INTERVAL_MS = 250
@@ -327,50 +328,27 @@ class BrrdfTab(WorkflowTab):
         self.model.close()
         super().closeEvent(event)
 
-    def save_settings(self, settings: QSettings) -> None:
+    def _settings_fields(self) -> dict:
+        """The plain fields saved with the tab (their widgets hold the defaults)."""
         page = self.sample_page
-        settings.setValue("material", page.material_combo.currentText())
-        settings.setValue("angles", page.angles_edit.text())
-        settings.setValue("key_angles", page.keys_edit.text())
-        settings.setValue("pairs", page.pairs_spin.value())
-        settings.setValue("target_error", page.target_spin.value())
-        settings.setValue("use_target_error", page.target_radio.isChecked())
-        settings.setValue("method", page.method_combo.currentData())
-        settings.setValue("saturate", page.saturate_check.isChecked())
-        settings.setValue("mask_highlight_deg", page.mask_spin.value())
-        settings.setValue("oversample", page.oversample_spin.value())
-        settings.setValue("resolution", page.resolution_combo.currentIndex())
-        settings.setValue("seed", page.seed_spin.value())
-        settings.setValue("bins", page.bins_combo.currentIndex())
-        settings.setValue("export_angles", self.reconstruction_page.export_angles.text())
+        return {"angles": page.angles_edit, "key_angles": page.keys_edit,
+                "pairs": page.pairs_spin, "target_error": page.target_spin,
+                "use_target_error": page.target_radio, "method": page.method_combo,
+                "saturate": page.saturate_check, "mask_highlight_deg": page.mask_spin,
+                "oversample": page.oversample_spin, "resolution": page.resolution_combo,
+                "seed": page.seed_spin, "bins": page.bins_combo,
+                "export_angles": self.reconstruction_page.export_angles}
+
+    def save_settings(self, settings: QSettings) -> None:
+        settings.setValue("material", self.sample_page.material_combo.currentText())
+        save_fields(settings, self._settings_fields())
 
     def restore_settings(self, settings: QSettings) -> None:
         page = self.sample_page
-
-        def flag(name: str, default: bool) -> bool:
-            return str(settings.value(name, default)).lower() in ("true", "1")
-
         material = str(settings.value("material", "TEXTYELL"))
         if page.material_combo.findText(material) >= 0:
             page.material_combo.setCurrentText(material)
         elif material and Path(material).is_file():
             self.model.choose_material(material)    # checked again: the file may have changed
-        page.angles_edit.setText(str(settings.value("angles", "0:150:5")))
-        page.keys_edit.setText(str(settings.value("key_angles", "0,70,150")))
-        page.pairs_spin.setValue(int(settings.value("pairs", 5)))
-        page.target_spin.setValue(float(settings.value("target_error", 0.02)))
-        (page.target_radio if flag("use_target_error", False) else page.pairs_radio
-         ).setChecked(True)
-        index = page.method_combo.findData(str(settings.value("method", "greedy")))
-        page.method_combo.setCurrentIndex(max(index, 0))
-        page.saturate_check.setChecked(flag("saturate", False))
-        page.mask_spin.setValue(float(settings.value("mask_highlight_deg", 0.0)))
-        page.oversample_spin.setValue(int(settings.value("oversample", 0)))
-        for combo, name, default in ((page.resolution_combo, "resolution", 1),
-                                     (page.bins_combo, "bins", 1)):
-            index = int(settings.value(name, default))
-            combo.setCurrentIndex(index if 0 <= index < combo.count() else default)
-        page.seed_spin.setValue(int(settings.value("seed", 0)))
-        self.reconstruction_page.export_angles.setText(str(settings.value("export_angles",
-                                                                          "0,30,180")))
+        restore_fields(settings, self._settings_fields())
         self.model.settings.material = page.material_combo.currentText()
