@@ -206,6 +206,8 @@ def local_cluster(workers: int | None = None):
         yield existing
         return
     workers = default_workers() if workers is None else max(1, int(workers))
+    # distributed logs a closed batched comm at INFO with its traceback: news to no user.
+    logging.getLogger("distributed.batched").setLevel(logging.WARNING)
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.WARNING)
     client = Client(cluster)
@@ -213,8 +215,17 @@ def local_cluster(workers: int | None = None):
     try:
         yield client
     finally:
-        client.close()
-        cluster.close()
+        # Closing races the workers' last messages: on a busy machine distributed logs a
+        # "comm closed" traceback for a send that no longer matters. Only the shutdown is
+        # quieted; errors while computing still show.
+        quiet = logging.getLogger("distributed")
+        level = quiet.level
+        quiet.setLevel(logging.CRITICAL)
+        try:
+            client.close()
+            cluster.close()
+        finally:
+            quiet.setLevel(level)
 
 
 @contextlib.contextmanager
