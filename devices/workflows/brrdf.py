@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import enum
+import functools
 import threading
 import tomllib
 from contextlib import nullcontext
@@ -151,16 +152,20 @@ def plan_options(settings: BrrdfSettings) -> dict[str, Any]:
     return options
 
 
+@functools.cache
+def _shipped_goniometer() -> dict[str, Any]:
+    """``resources/profiles/goniometer.toml``, parsed once (callers copy before changing)."""
+    from resources import resource_path
+    return tomllib.loads(resource_path("profiles", GONIOMETER_PROFILE).read_text("utf-8"))
+
+
 def virtual_goniometer_profile(material: str, resolution: tuple[int, int], seed: int,
                                base: dict[str, Any] | None = None) -> dict[str, Any]:
     """The tab's own virtual goniometer: ``base`` (default ``resources/profiles/
     goniometer.toml``) with the sample, the image size and the noise seed, on a scene of its
     own, in virtual time (filters and turntable do not wait: the time model counts their
     seconds, as in ``simulate brrdf``)."""
-    if base is None:
-        from resources import resource_path
-        base = tomllib.loads(resource_path("profiles", GONIOMETER_PROFILE).read_text("utf-8"))
-    data = _own_scene(copy.deepcopy(base))
+    data = _own_scene(copy.deepcopy(_shipped_goniometer() if base is None else base))
     data["profile"] = {"name": "Virtual goniometer (BRRDF tab)",
                        "source": f"resources/profiles/{GONIOMETER_PROFILE}"}
     data["camera"].update(width=int(resolution[0]), height=int(resolution[1]),
@@ -392,6 +397,11 @@ class BrrdfWorkflow(WorkflowModel):
                                   f"{profile!r} has no goniometer camera",
                             "the virtual goniometer's own devices (the studio's profile has no "
                             "goniometer camera)")
+
+    def own_plugins(self) -> dict[str, str]:
+        """Role → plugin of the own virtual goniometer (what a measurement here connects)."""
+        base = _shipped_goniometer() if self.virtual_profile is None else self.virtual_profile
+        return {role: str(base[role]["plugin"]) for role in ROLES}
 
     def _own_manager(self, mapping: dict[str, Any]) -> DeviceManager:
         """Connect the own goniometer of ``mapping`` (raises `BrrdfError` naming a role)."""

@@ -16,8 +16,7 @@ from PySide6.QtCore import QSettings, Qt, QTimer, Signal
 from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QPushButton, QTabWidget,
                                QVBoxLayout, QWidget)
 
-from devices.workflows.brrdf import (BUSY, GONIOMETER_PROFILE, BrrdfState, BrrdfWorkflow,
-                                    virtual_goniometer_profile)
+from devices.workflows.brrdf import BUSY, GONIOMETER_PROFILE, BrrdfState, BrrdfWorkflow
 from widgets.brrdf.analysis_pages import PairsPage, PcaPage
 from widgets.brrdf.plan_pages import EstimatePage, SamplePage
 from widgets.brrdf.result_pages import PreviewsPage, ReconstructionPage
@@ -91,6 +90,7 @@ class BrrdfTab(WorkflowTab):
         self.progress_timer.start()
         self._show_state(self.model.state)
         self._show_devices()
+        self.refresh_devices()                          # now that the model can say whose
         self._say("Choose the sample and the plan, then Estimate (nothing moves) or Measure.")
         self.model.choose_material(self.sample_page.material_combo.currentText())
         return body
@@ -195,7 +195,6 @@ class BrrdfTab(WorkflowTab):
         source = self.model.device_source()
         self.devices_label.setText(f"Measurements run on {source.short}.")
         self.devices_label.setToolTip(source.text)
-        self.refresh_devices()
 
     def refresh_devices(self, role: str = "") -> None:
         """The "Devices used" box: the studio's devices, or the own virtual goniometer's."""
@@ -203,9 +202,9 @@ class BrrdfTab(WorkflowTab):
         if model is None or not model.device_source().own:
             super().refresh_devices(role)
             return
-        own = virtual_goniometer_profile("TEXTYELL", (64, 48), 0)
+        plugins = model.own_plugins()
         for name, label in self.device_labels.items():
-            label.setText(f"{own[name]['plugin']} — <i>the tab's own virtual goniometer</i>")
+            label.setText(f"{plugins[name]} — <i>the tab's own virtual goniometer</i>")
             label.setToolTip(f"resources/profiles/{GONIOMETER_PROFILE}, connected while a "
                              "measurement runs")
 
