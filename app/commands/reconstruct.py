@@ -46,12 +46,10 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
     from processing.calibration.calibration_file import load_calibration
     from processing.calibration.errors import CalibrationError
     from processing.io.atomic import WriteError, atomic_path, check_writable
-    from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
     from processing.io.session import FrameError, SessionError, open_session
     from processing.mesh.export import MESH_FORMATS, write_depth_tiff, write_mesh
-    from processing.mesh.merge import merge_scans, to_object_frame
     from processing.mesh.organized import MeshError
-    from processing.mesh.surface import reconstruct_surface, session_orientations
+    from processing.mesh.session_surface import DamagedSession, reconstruct_session_surface
     from processing.spacetime.params import (DetectionError, default_params_path,
                                              load_params)
 
@@ -70,53 +68,12 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
         reader = open_session(args.session)
     except (DetectionError, CalibrationError, WriteError, SessionError) as exc:
         raise CommandError(str(exc)) from None
-    if reader.frames_written == 0 or reader.frame_shape is None:
-        raise CommandError(f"{args.session}: the session has no frames")
-    height, width = reader.frame_shape[:2]
-    problem = calibration_mismatch(calibration, resolution=(width, height),
-                                   sheet_count=session_sheet_count(reader.attributes),
-                                   calibration_name=str(args.calibration),
-                                   data_name=f"the frames of {args.session}")
-    if problem:
-        raise CommandError(problem)
-    if len(reader.frame_shape) != 2:
-        raise CommandError(f"{args.session}: frames of shape {reader.frame_shape} are not "
-                           "monochrome (V, U) images")
-    frames = reader.frame_source()             # read range by range, every frame checked
-    if args.skip_damaged:
-        skipped = reader.bad_frames()
-    else:
-        # The stored chunks' sizes and CRC-32s (no decompression) name every bad frame at
-        # once, before the long work; and dask's workers never start on a session they
-        # would fail on (each would log its own failed task).
-        check = reader.check_chunks()
-        if not check.ok:
-            raise CommandError(f"{args.session}: {check.describe()} — reconstruct without "
-                               "them with --skip-damaged")
-        skipped = []
-    for index in skipped:
-        log.warning("%s: frame %d is missing or damaged: left out", args.session, index)
     try:
-        records = [r for r in reader.frame_records if r["frame"] not in set(skipped)]
-        orientations = session_orientations(records)
-        if not reader.complete:
-            log.warning("%s: the session is incomplete; reconstructing the frames recorded",
-                        args.session)
-        dark = max(float(np.asarray(frames[int(o.frames[len(o.frames) // 2])]).max())
-                   for o in orientations)
-        if dark == 0:
-            raise DetectionError(f"{args.session}: the sweep is all dark (laser off?)")
-        result = reconstruct_surface(frames, orientations, calibration, params,
-                                     use_dask=args.dask,
-                                     progress=lambda text: log.info("%s", text))
-        vertices, faces = result.vertices, result.faces
-        if args.icp and len(result.orientations) > 1:
-            from processing.mesh.icp import refine_alignment
-
-            scans = [o.mesh for o in result.orientations if len(o.mesh.vertices)]
-            transforms = refine_alignment([to_object_frame(s.vertices, s.angle_rad)
-                                           for s in scans], reference_faces=scans[0].faces)
-            vertices, faces = merge_scans(scans, transforms)
+        surface = reconstruct_session_surface(
+            reader, calibration, params, skip_damaged=args.skip_damaged, icp=args.icp,
+            use_dask=args.dask, progress=lambda text: log.info("%s", text),
+            calibration_name=str(args.calibration), logger=log)
+        result, vertices, faces = surface.reconstruction, surface.vertices, surface.faces
         # both outputs or neither: each is renamed into place only when both are written
         with ExitStack() as outputs:
             write_mesh(outputs.enter_context(atomic_path(args.out)), vertices, faces)
@@ -124,10 +81,13 @@ def reconstruct_surface_command(args: argparse.Namespace) -> int:
                 depths = np.stack([o.sheet_depth for o in result.orientations])
                 write_depth_tiff(outputs.enter_context(atomic_path(args.depth_map)),
                                  depths[0] if len(depths) == 1 else depths)
+    except DamagedSession as exc:
+        raise CommandError(f"{exc} — reconstruct without them with --skip-damaged") from None
     except FrameError as exc:
         raise CommandError(f"{exc} — reconstruct without it with --skip-damaged") from None
     except (DetectionError, MeshError, CalibrationError, WriteError, SessionError) as exc:
         raise CommandError(str(exc)) from None
+    skipped = surface.skipped_frames
     data = {"skipped_frames": skipped, "points": int(len(vertices)), "triangles": int(len(faces)),
             "coverage": result.coverage, "seconds": result.seconds,
             "mvoxel_per_s": result.mvoxel_per_s, "orientations": len(result.orientations),
