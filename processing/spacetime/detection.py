@@ -413,6 +413,18 @@ def finish_depth(depth_raw: np.ndarray, params: DetectionParams, frames: int) ->
                            frames=frames)
 
 
+def make_detector(shape: tuple[int, int], dtype, params: DetectionParams | None = None, *,
+                  workers: int | None = None, laser_field: np.ndarray | None = None):
+    """The streaming detector of ``params.mode``: `SurfaceDetector` ("edge") or
+    `processing.spacetime.peak.PeakDetector` ("peak"), with the same interface."""
+    params = params or DetectionParams()
+    if params.mode == "peak":
+        from processing.spacetime.peak import PeakDetector
+
+        return PeakDetector(shape, dtype, params, workers=workers, laser_field=laser_field)
+    return SurfaceDetector(shape, dtype, params, workers=workers, laser_field=laser_field)
+
+
 def check_laser_field(field_: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
     """Validate a per-pixel laser direction field ``(V, U, 2)`` for frames of ``shape``."""
     if field_ is None:
@@ -439,7 +451,8 @@ def check_stack(stack: np.ndarray) -> np.ndarray:
 def detect_surface(stack: np.ndarray, params: DetectionParams | None = None, *,
                    workers: int | None = None,
                    laser_field: np.ndarray | None = None) -> DetectionResult:
-    """Detect the first surface in a space-time stack (seed §3.5.2).
+    """Detect the first surface in a space-time stack (seed §3.5.2; ``params.mode`` "peak":
+    the time of peak intensity, `processing.spacetime.peak`).
 
     Parameters
     ----------
@@ -459,8 +472,8 @@ def detect_surface(stack: np.ndarray, params: DetectionParams | None = None, *,
     """
     stack = check_stack(stack)
     params = params or DetectionParams()
-    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params, workers=workers,
-                               laser_field=laser_field)
+    detector = make_detector(stack.shape[1:], stack.dtype, params, workers=workers,
+                             laser_field=laser_field)
     try:
         for t in range(stack.shape[0]):
             detector.push(np.asarray(stack[t]))

@@ -6,6 +6,9 @@ the frames a … b − 1 as an array: a numpy array, a ``zarr.Array`` (a session
 
 * `detect_surface_chunked` streams the frames through one `SurfaceDetector`, reading
   ``chunk_frames`` at a time: memory is a few frames plus one chunk, whatever T is.
+Both run the detector of ``params.mode`` (`make_detector`: the edge detector or the peak
+detector of `processing.spacetime.peak`).
+
 * `detect_surface_dask` median-filters blocks of ``block_frames`` in parallel (dask.array
   slices of the store, one frame of overlap) and feeds the filtered frames in order through
   one `SurfaceDetector`. Results equal the chunked ones exactly.
@@ -18,7 +21,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from processing.spacetime.detection import DetectionResult, SurfaceDetector, check_stack
+from processing.spacetime.detection import (DetectionResult, SurfaceDetector, check_stack,
+                                            make_detector)
 from processing.spacetime.median import default_workers, median_filter_3x3x3
 from processing.spacetime.params import DetectionError, DetectionParams
 
@@ -78,8 +82,8 @@ def detect_surface_chunked(source, params: DetectionParams | None = None, *,
         raise DetectionError(f"chunk_frames must be ≥ 1, got {chunk_frames}")
     params = params or DetectionParams()
     total = source.shape[0]
-    detector = SurfaceDetector(source.shape[1:], source.dtype, params, workers=workers,
-                               laser_field=laser_field)
+    detector = make_detector(source.shape[1:], source.dtype, params, workers=workers,
+                             laser_field=laser_field)
     try:
         for start in range(0, total, chunk_frames):
             for frame in np.asarray(source[start:min(start + chunk_frames, total)]):
@@ -157,8 +161,8 @@ def detect_surface_dask(source, params: DetectionParams | None = None, *,
     except Exception:  # an exotic store dask cannot wrap: fall back to delayed reads
         array = None
     blocks = block_ranges(total, block_frames)
-    detector = SurfaceDetector(source.shape[1:], source.dtype, params, workers=1,
-                               laser_field=laser_field)
+    detector = make_detector(source.shape[1:], source.dtype, params, workers=1,
+                             laser_field=laser_field)
     try:
         with _compute_with(scheduler, workers) as compute:
             for first in range(0, len(blocks), workers):

@@ -1,4 +1,5 @@
-"""Detection parameters of the space-time gradient detector (seed §3.5.2), with TOML I/O."""
+"""Detection parameters of the space-time detectors (seed §3.5.2; peak mode after Curless &
+Levoy 1995), with TOML I/O."""
 from __future__ import annotations
 
 import math
@@ -9,6 +10,9 @@ from typing import Any
 from processing.io.files import read_toml_file
 
 SEGMENT_MODES = ("discard", "fill")
+#: "edge": the sheet is cut off at the surface (FIRS, seed §3.5.2); "peak": the surface shows a
+#: bright line (conventional laser-stripe scanners; Curless & Levoy 1995).
+DETECTION_MODES = ("edge", "peak")
 
 
 class DetectionError(ValueError):
@@ -25,6 +29,14 @@ class DetectionParams:
 
     Attributes
     ----------
+    mode
+        "edge" (default): the space-time gradient detector of seed §3.5.2, for a sheet that
+        is cut off at the surface; "peak": the time of peak intensity per pixel, for a bright
+        stripe on the surface (`processing.spacetime.peak`). theta_t, theta_u,
+        theta_alpha_deg, laser_direction, blur_sigma and relit_frames are the edge
+        detector's; peak_contrast and peak_half_width the peak detector's; the median and
+        the depth-map filters (monotonic, n_min, segment_mode, max_jump, edge_trim) apply to
+        both.
     theta_t
         A candidate is a local minimum of g_t along t with g_t < theta_t (counts/frame, < 0).
     theta_u
@@ -57,6 +69,13 @@ class DetectionParams:
         surface the sheet never lights the pixel's ray again, so such an edge was a shadow
         boundary or a caustic seen past the object. The pixel's later edges then count.
         0 turns it off (transparent objects relight pixels behind their surface).
+    peak_contrast
+        Peak mode: a pixel has a peak when its maximum over t exceeds its background (the mean
+        of its frames outside the fit window) by at least this (counts, ≥ 0).
+    peak_half_width
+        Peak mode: the sub-frame fit uses the frames argmax ± this (1 … 8): a Gaussian, i.e.
+        a parabola fitted to the log of the background-subtracted intensity, weighted by the
+        squared intensity (1: the exact three-point Gaussian interpolation).
     """
 
     theta_t: float = -50.0
@@ -71,9 +90,13 @@ class DetectionParams:
     max_jump: float = 2.0
     relit_frames: int = 3
     edge_trim: int = 1
+    mode: str = "edge"
+    peak_contrast: float = 30.0
+    peak_half_width: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("theta_t", "theta_u", "theta_alpha_deg", "blur_sigma", "max_jump"):
+        for name in ("theta_t", "theta_u", "theta_alpha_deg", "blur_sigma", "max_jump",
+                     "peak_contrast"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value):
@@ -100,6 +123,11 @@ class DetectionParams:
                       "an integer within 0 … 16")
         self._require("segment_mode", self.segment_mode in SEGMENT_MODES,
                       f"one of {SEGMENT_MODES}")
+        self._require("mode", isinstance(self.mode, str) and self.mode in DETECTION_MODES,
+                      f"one of {DETECTION_MODES}")
+        self._require("peak_contrast", self.peak_contrast >= 0, "≥ 0")
+        self._require("peak_half_width", _is_int(self.peak_half_width)
+                      and 1 <= self.peak_half_width <= 8, "an integer within 1 … 8")
         for name in ("median", "monotonic"):
             self._require(name, isinstance(getattr(self, name), bool), "true or false")
 
@@ -152,7 +180,9 @@ def load_params(path: str | Path) -> DetectionParams:
     return params_from_mapping(mapping, str(path))
 
 
-def default_params_path() -> Path:
-    """The shipped default preset."""
+def default_params_path(mode: str = "edge") -> Path:
+    """The shipped preset of a detection mode: ``default.toml`` (edge) or ``peak.toml``."""
+    if mode not in DETECTION_MODES:
+        raise DetectionError(f"detection mode must be one of {DETECTION_MODES}, got {mode!r}")
     return Path(__file__).resolve().parents[2] / "resources" / "presets" / "detection" \
-        / "default.toml"
+        / ("default.toml" if mode == "edge" else f"{mode}.toml")

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from processing.spacetime import DetectionError, DetectionParams, SurfaceDetector
-from processing.spacetime.detection import DetectionResult, check_stack, finish_depth
+from processing.spacetime import DetectionError, DetectionParams
+from processing.spacetime.detection import (DetectionResult, check_stack, finish_depth,
+                                            make_detector)
 
 
 @dataclass(frozen=True)
@@ -52,8 +53,8 @@ class SpaceTimeStack:
         self.data = np.zeros((int(capacity), *shape), dtype=np.dtype(dtype))
         self._lock = threading.Lock()
         self._count = 0
-        self._detector = (SurfaceDetector(shape, dtype, params, workers=1,
-                                          laser_field=laser_field)
+        self._detector = (make_detector(shape, dtype, params, workers=1,
+                                        laser_field=laser_field)
                           if params is not None else None)
         self._depth = np.full(shape, np.nan, np.float32)
         self._result: DetectionResult | None = None
@@ -156,7 +157,7 @@ def detect_in_stack(stack: np.ndarray, params: DetectionParams, *, check=lambda:
         Fewer than 3 frames.
     """
     stack = check_stack(stack)
-    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params, laser_field=laser_field)
+    detector = make_detector(stack.shape[1:], stack.dtype, params, laser_field=laser_field)
     try:
         for t in range(stack.shape[0]):
             check()
