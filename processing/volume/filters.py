@@ -1,0 +1,283 @@
+"""Steps 1–4 of the volume pipeline (seed §3.6.2, Fig. 3.16), in space-time ``(t, v, u)``.
+
+The space-time occupancy is stored as ``uint8`` (255 = object): 1/255 resolution of the grey
+value is ≪ the sub-pixel accuracy it carries. Every function works on blocks of frames, so
+the same code runs on a numpy stack and, block by block, on one in a Zarr store.
+
+Soft values: the binary segmentation (I < threshold · reference) decides object or liquid,
+but an edge pixel half covered by the object has I ≈ ref / 2; the grey occupancy
+``1 − I / ref`` (clipped to [0, 1]) keeps that sub-pixel (and, across sheets, sub-sheet)
+position. The stored value is the grey occupancy wherever the binary filters (steps 2–4) kept
+the pixel's class, the filtered binary value (0 or 1) where they changed it, and the diffused
+value in the voxels that step 3 marked invalid.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from processing.volume.params import VolumeError, VolumeParams
+
+#: Stored occupancy of the object (liquid is 0).
+FULL = 255
+#: Slice-wise four-connectivity for 3D label calls on blocks of frames.
+_SLICE_FOUR = np.zeros((3, 3, 3), bool)
+_SLICE_FOUR[1] = ndimage.generate_binary_structure(2, 1)
+
+
+def frame_levels(block: np.ndarray, threshold_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: the bright level of the sheet (95th percentile of a subsample) and the
+    number of pixels darker than ``threshold_fraction`` of it."""
+    block = np.asarray(block, dtype=np.float32)
+    level = np.percentile(block[:, ::4, ::4].reshape(len(block), -1), 95, axis=1)
+    dark = (block < threshold_fraction * level[:, None, None]).sum(axis=(1, 2))
+    return level.astype(np.float64), dark.astype(np.int64)
+
+
+def obstructed_range(dark: np.ndarray, pixels: int, params: VolumeParams,
+                     name: str = "the sweep") -> tuple[int, int]:
+    """(first, last) frame whose sheet hits the object; the frames before and after are the
+    references. Raises `VolumeError` for a sweep without reference frames on either side."""
+    dark = np.asarray(dark)
+    hit = dark > dark.min() + params.reference_tolerance * pixels
+    if not hit.any():
+        raise VolumeError(f"{name}: no frame shows an object (every sheet is unobstructed)")
+    first, last = int(np.argmax(hit)), int(len(hit) - 1 - np.argmax(hit[::-1]))
+    gap = params.reference_gap_frames
+    first, last = max(0, first - gap), min(len(hit) - 1, last + gap)
+    if first == 0 and last == len(hit) - 1:
+        raise VolumeError(f"{name}: no reference frames — every sheet hits the object "
+                          "(sweep past the object on both sides)")
+    if first == 0 or last == len(hit) - 1:
+        which = "first" if first == 0 else "last"
+        raise VolumeError(f"{name}: the object reaches the {which} sheet of the sweep "
+                          "(larger than the swept volume: no reference frame on that side)")
+    return first, last
+
+
+@dataclass(frozen=True)
+class References:
+    """The median-filtered reference sheets before and after the object, and where the
+    sheet lights the image at all."""
+
+    before: np.ndarray        # (V, U) float32, frame first − 1
+    after: np.ndarray         # (V, U) float32, frame last + 1
+    first: int
+    last: int
+    lit: np.ndarray           # (V, U) bool
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Reference images of frames ``t``, interpolated linearly in t, ``(len(t), V, U)``."""
+        w = (np.asarray(t, np.float32) - (self.first - 1)) / float(self.last - self.first + 2)
+        w = w[:, None, None]
+        return (1 - w) * self.before[None] + w * self.after[None]
+
+
+def make_references(before: np.ndarray, after: np.ndarray, first: int, last: int,
+                    params: VolumeParams) -> References:
+    """References from the raw frames ``first − 1`` and ``last + 1`` (median filtered)."""
+    size = params.reference_median_px
+    filtered = [ndimage.median_filter(np.asarray(f, np.float32), size=size, mode="nearest")
+                for f in (before, after)]
+    lit = np.zeros(filtered[0].shape, bool)
+    for image in filtered:
+        lit |= image > params.lit_fraction * np.percentile(image[::4, ::4], 95)
+    return References(filtered[0], filtered[1], first, last, lit)
+
+
+def _invert_small(mask: np.ndarray, min_px: int) -> np.ndarray:
+    """``mask`` with its slice-wise 4-connected regions smaller than ``min_px`` removed."""
+    labels, count = ndimage.label(mask, structure=_SLICE_FOUR)
+    if count == 0:
+        return mask
+    sizes = np.bincount(labels.ravel())
+    small = sizes < min_px
+    small[0] = False
+    return mask & ~small[labels]
+
+
+def segment_block(block: np.ndarray, t: np.ndarray, refs: References,
+                  params: VolumeParams) -> tuple[np.ndarray, dict]:
+    """Steps 1 and 2 on frames ``t`` (absolute indices): the stored occupancy (uint8) and
+    the block's box statistics (`box_statistics`)."""
+    block = np.asarray(block, np.float32)
+    ref = refs.at(t)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        grey = np.clip(1.0 - block / ref, 0.0, 1.0)
+    grey[:, ~refs.lit] = 0.0
+    raw = grey > (1.0 - params.threshold_fraction)          # I < threshold · ref
+    filtered = raw
+    if params.min_region_px > 1:
+        filtered = _invert_small(filtered, params.min_region_px)
+        lit = _invert_small(~filtered & refs.lit[None], params.min_region_px)
+        filtered = ~lit & refs.lit[None]
+    occupancy = np.where(filtered == raw, grey, filtered.astype(np.float32))
+    stored = np.rint(occupancy * FULL).astype(np.uint8)
+    return stored, box_statistics(stored >= 128, refs.lit)
+
+
+def box_statistics(obj: np.ndarray, lit: np.ndarray) -> dict:
+    """Per block: object pixels touching each side's edge run and the object's extent.
+
+    A dark run reaching the left or right image edge (through pixels outside the sheet too)
+    is a candidate shadow; the object's box is the extent of the object pixels outside such
+    runs, for each side the shadows may be on.
+    """
+    dark = obj | ~lit[None]
+    width = obj.shape[2]
+    lit_pixels = ~dark
+    # right edge run starts after the last lit pixel of the row; left ends before the first
+    any_lit = lit_pixels.any(axis=2)
+    right_start = np.where(any_lit, width - np.argmax(lit_pixels[:, :, ::-1], axis=2), 0)
+    left_stop = np.where(any_lit, np.argmax(lit_pixels, axis=2), width)
+    u = np.arange(width)
+    stats = {}
+    for side, outside in (("right", u[None, None] >= right_start[..., None]),
+                          ("left", u[None, None] < left_stop[..., None])):
+        run_object = obj & outside
+        inner = obj & ~outside
+        stats[side] = {"run_pixels": int(run_object.sum()),
+                       "t": np.flatnonzero(inner.any(axis=(1, 2))),
+                       "v": np.flatnonzero(inner.any(axis=(0, 2))),
+                       "u": np.flatnonzero(inner.any(axis=(0, 1)))}
+    stats["edge_columns"] = (int(obj[:, :, 0].sum()), int(obj[:, :, -1].sum()))
+    return stats
+
+
+@dataclass(frozen=True)
+class ObjectBox:
+    """The object's box in space-time (inclusive, absolute frame indices) and the laser's
+    side of the image (the shadows point away from it)."""
+
+    t: tuple[int, int]
+    v: tuple[int, int]
+    u: tuple[int, int]
+    laser_side: str          # "left" (u = 0) or "right"
+
+
+def merge_box(stats: list[tuple[int, dict]], shape_vu: tuple[int, int],
+              name: str = "the sweep") -> ObjectBox:
+    """The object's box from the blocks' statistics ``(first frame, stats)``; raises
+    `VolumeError` when no object is left or it touches the image's edge."""
+    right_runs = sum(s["right"]["run_pixels"] for _, s in stats)
+    left_runs = sum(s["left"]["run_pixels"] for _, s in stats)
+    shadow_side = "left" if left_runs > right_runs else "right"
+    laser_side = "right" if shadow_side == "left" else "left"
+    t_all, v_all, u_all = [], [], []
+    for first, s in stats:
+        t_all.append(s[shadow_side]["t"] + first)
+        v_all.append(s[shadow_side]["v"])
+        u_all.append(s[shadow_side]["u"])
+    t_all, v_all, u_all = (np.concatenate(a) for a in (t_all, v_all, u_all))
+    if len(t_all) == 0:
+        raise VolumeError(f"{name}: no object left after segmentation (empty volume)")
+    height, width = shape_vu
+    laser_edge = sum(s["edge_columns"][0 if laser_side == "left" else 1] for _, s in stats)
+    if v_all.min() == 0 or v_all.max() == height - 1 or laser_edge > 0:
+        raise VolumeError(f"{name}: the object reaches the edge of the image (larger than the "
+                          "calibrated volume)")
+    return ObjectBox((int(t_all.min()), int(t_all.max())), (int(v_all.min()), int(v_all.max())),
+                     (int(u_all.min()), int(u_all.max())), laser_side)
+
+
+def shadow_map(block: np.ndarray, box: ObjectBox, margin: int) -> np.ndarray:
+    """``(t, v)`` bool: rows of the block with object-class pixels beyond the box on the side
+    away from the laser (seed: features outside the object's bounding box)."""
+    obj = np.asarray(block) >= 128
+    if box.laser_side == "left":
+        beyond = obj[:, :, box.u[1] + margin + 1:]
+    else:
+        beyond = obj[:, :, :max(0, box.u[0] - margin)]
+    return beyond.any(axis=2)
+
+
+def _towards_laser(array: np.ndarray, box: ObjectBox) -> np.ndarray:
+    """A view in which u grows away from the laser."""
+    return array if box.laser_side == "left" else array[..., ::-1]
+
+
+def trace_shadow(block: np.ndarray, cross_section: np.ndarray, box: ObjectBox,
+                 params: VolumeParams) -> np.ndarray:
+    """Invalid voxels ``(t, v, u)`` bool of one shadow in ``block`` (a sub-stack covering it).
+
+    From the box's far edge the shadow's cross-section (dilated by ``shadow_dilate_px``) is
+    followed towards the laser until it is entirely lit for ``shadow_lit_columns`` columns;
+    everything from there to the image edge is invalid.
+    """
+    obj = _towards_laser(np.asarray(block) >= 128, box)
+    width = obj.shape[2]
+    far = box.u[1] + params.shadow_margin_px if box.laser_side == "left" \
+        else width - 1 - (box.u[0] - params.shadow_margin_px)
+    far = int(np.clip(far, 0, width - 1))
+    section = cross_section
+    if params.shadow_dilate_px:
+        section = ndimage.binary_dilation(section, iterations=params.shadow_dilate_px)
+    dark_columns = obj[section].any(axis=0)          # (u,)
+    stop, lit_run = 0, 0
+    for u in range(far, -1, -1):
+        lit_run = 0 if dark_columns[u] else lit_run + 1
+        if lit_run >= params.shadow_lit_columns:
+            stop = u + lit_run
+            break
+    invalid = np.zeros(obj.shape, bool)
+    invalid[section, stop:] = True
+    return _towards_laser(invalid, box)
+
+
+def diffuse(values: np.ndarray, invalid: np.ndarray, iterations: int) -> np.ndarray:
+    """``values`` (float) with the ``invalid`` voxels filled by 3D diffusion (Jacobi
+    iterations of the 6-neighbour mean, valid voxels fixed; edges are mirrored)."""
+    result = np.array(values, np.float32)
+    if not invalid.any():
+        return result
+    known = ~invalid
+    # start from the mean of the valid voxels in each invalid voxel's row neighbourhood
+    result[invalid] = result[known].mean() if known.any() else 0.5
+    for _ in range(iterations):
+        padded = np.pad(result, 1, mode="edge")
+        mean = (padded[:-2, 1:-1, 1:-1] + padded[2:, 1:-1, 1:-1] + padded[1:-1, :-2, 1:-1]
+                + padded[1:-1, 2:, 1:-1] + padded[1:-1, 1:-1, :-2]
+                + padded[1:-1, 1:-1, 2:]) / 6.0
+        result[invalid] = mean[invalid]
+    return result
+
+
+def remove_shadows(read, write, shadows: np.ndarray, t_offset: int, box: ObjectBox,
+                   params: VolumeParams, shape: tuple[int, int, int]) -> int:
+    """Step 3 on a stored stack: trace every shadow of the ``(t, v)`` map ``shadows`` and
+    fill it. ``read(t0, t1, v0, v1)`` / ``write(t0, v0, array)`` access the stored stack
+    (frame indices relative to it); returns the number of shadows."""
+    labels, count = ndimage.label(shadows, structure=np.ones((3, 3), bool))
+    total_t, height, width = shape
+    halo = params.shadow_dilate_px + 2
+    for index, (ts, vs) in enumerate(ndimage.find_objects(labels), start=1):
+        t0, t1 = max(0, ts.start - halo), min(total_t, ts.stop + halo)
+        v0, v1 = max(0, vs.start - halo), min(height, vs.stop + halo)
+        sub = read(t0, t1, v0, v1)
+        section = labels[t0:t1, v0:v1] == index
+        invalid = trace_shadow(sub, section, box, params)
+        edge = box.u[1] + params.shadow_margin_px if box.laser_side == "left" \
+            else box.u[0] - params.shadow_margin_px
+        outside = np.zeros(width, bool)
+        if box.laser_side == "left":
+            outside[edge + 1:] = True
+        else:
+            outside[:max(0, edge)] = True
+        values = sub.astype(np.float32) / FULL
+        values[invalid & outside[None, None]] = 0.0       # beyond the object: liquid
+        inside = invalid & ~outside[None, None]
+        values = diffuse(values, inside, params.diffusion_iterations)
+        write(t0, v0, np.rint(values * FULL).astype(np.uint8))
+    return count
+
+
+def remove_thin_horizontal(block: np.ndarray, min_height: int) -> np.ndarray:
+    """Step 4: object features less than ``min_height`` px high (in v) set to liquid."""
+    block = np.asarray(block)
+    if min_height <= 1:
+        return block
+    obj = block >= 128
+    opened = ndimage.binary_opening(obj, structure=np.ones((1, min_height, 1), bool))
+    return np.where(obj & ~opened, np.uint8(0), block)
