@@ -1,4 +1,5 @@
-"""``ltstudio session info PATH`` and ``ltstudio session resume PATH``."""
+"""``ltstudio session info PATH``, ``ltstudio session resume PATH`` and ``ltstudio session
+import …`` (`app.commands._session_import`)."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +9,7 @@ from typing import Any
 
 from app.commands import CommandError, emit
 from app.commands._arguments import add_subcommands, finish_command
+from app.commands._session_import import add_import_parser
 from app.commands.acquire import result_text, run_acquisition
 from devices.acquisition import AcquisitionError, resume_session
 from devices.errors import ProfileError
@@ -27,6 +29,7 @@ def register(subparsers) -> None:
                                            "unfinished step, on the session's stored profile")
     resume.add_argument("path", type=Path, metavar="PATH", help="session folder")
     finish_command(resume, session_resume)
+    add_import_parser(sub)
 
 
 def _open(path: Path) -> SessionReader:
@@ -37,6 +40,11 @@ def _open(path: Path) -> SessionReader:
 
 
 def _planned_summary(reader: SessionReader):
+    from processing.io.image_import import PLAN_NAME
+
+    if reader.plan.get("name") == PLAN_NAME:
+        raise CommandError(f"{reader.path}: {reader.plan.get('note', 'imported')}; there is "
+                           "no plan to rebuild or resume")
     try:
         spec = PlanSpec.from_json(reader.plan, f"{reader.path} attribute 'plan'")
         return dry_run(make_plan(spec))
@@ -61,7 +69,11 @@ def session_info(args: argparse.Namespace) -> int:
         data.update(total_steps=summary.steps, planned_frames=summary.captures,
                     counts_estimated=summary.counts_estimated)
     except CommandError as exc:  # info still describes a session whose plan is unknown here
-        data["plan_error"] = str(exc)
+        if reader.plan.get("name") == "import":
+            data.update(total_steps=reader.steps_done, planned_frames=reader.frames_written,
+                        imported_from=reader.plan.get("imported_from"))
+        else:
+            data["plan_error"] = str(exc)
     chunks = reader.check_chunks()             # cheap: file sizes and stored-byte CRCs
     data["missing_frames"] = chunks.missing
     data["damaged_frames"] = chunks.corrupt
@@ -105,6 +117,8 @@ def _info_text(data: dict[str, Any]) -> str:
 
 def session_resume(args: argparse.Namespace) -> int:
     reader = _open(args.path)
+    if reader.plan.get("name") == "import":
+        _planned_summary(reader)                 # refuses: an import has no plan to resume
     try:
         profile = parse_profile(reader.profile, f"{reader.path} (stored profile)")
     except ProfileError as exc:

@@ -1,12 +1,10 @@
 """Camera that watches the folder a tethered DSLR writes to and decodes each new RAW file.
 
-Decoding (the seed's ``dcraw -h``, §3.4.1, made linear): LibRaw (rawpy) unpacks the raw CFA
-data; each 2 × 2 CFA block becomes one pixel, the mean of its four photosites after subtracting
-each one's black level. The result is a half-size, linear, grayscale ``uint16`` image in raw
-counts (no demosaicing, white balance, colour matrix or gamma), so intensities stay
-proportional to light as laser-sheet detection and reflectance measurement need. ``dcraw -h``
-also halves the size by taking each 2 × 2 block as one pixel, but then applies white balance,
-colour conversion and gamma.
+Decoding is `processing.io.raw_images.decode_raw_half_size` (the seed's ``dcraw -h``, §3.4.1,
+made linear): each 2 × 2 CFA block becomes one pixel, the mean of its four photosites after
+subtracting each one's black level — a half-size, linear, grayscale ``uint16`` image in raw
+counts, so intensities stay proportional to light as laser-sheet detection and reflectance
+measurement need.
 """
 from __future__ import annotations
 
@@ -16,7 +14,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import rawpy
 
 from devices.base import BaseDevice
@@ -26,50 +23,9 @@ from devices.errors import (DeviceDisconnected, DeviceError, DeviceNotConnected,
 from devices.worker import WorkerThread
 from devices.protocols import Frame, FrameMetadata
 from devices.validation import require_finite
+from processing.io.raw_images import RAW_EXTENSIONS, decode_raw_half_size, libraw_reason
 
-DEFAULT_EXTENSIONS = (".cr2", ".cr3", ".nef", ".arw", ".dng", ".raf", ".orf", ".rw2", ".pef")
-
-
-def decode_raw_half_size(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
-    """Decode a RAW file to a half-size linear grayscale image (see the module docstring).
-
-    Returns
-    -------
-    image
-        ``uint16`` (rows // 2, cols // 2): black-subtracted mean of each 2 × 2 CFA block.
-    info
-        ``cfa_pattern`` (e.g. ``"RGGB"``), ``black_levels``, ``white_level``, ``raw_shape``
-        and ``exposure_s`` (from EXIF; 0.0 when the file has none).
-
-    Raises
-    ------
-    rawpy.LibRawError
-        When LibRaw cannot read or unpack the file.
-    ValueError
-        When the file holds no single-plane CFA image (e.g. a linear DNG).
-    """
-    with rawpy.imread(str(path)) as raw:
-        visible = raw.raw_image_visible
-        if visible.ndim != 2 or visible.shape[0] < 2 or visible.shape[1] < 2:
-            raise ValueError(f"no CFA raw image (raw data of shape {visible.shape})")
-        rows, cols = visible.shape[0] // 2 * 2, visible.shape[1] // 2 * 2
-        black_levels = np.asarray(raw.black_level_per_channel, dtype=np.int32)
-        black = black_levels[raw.raw_colors_visible[:rows, :cols]]
-        signal = np.clip(visible[:rows, :cols].astype(np.int32) - black, 0, None)
-        block_sums = signal.reshape(rows // 2, 2, cols // 2, 2).sum(axis=(1, 3))
-        image = ((block_sums + 2) // 4).astype(np.uint16)  # rounded mean of the four
-        colours = raw.color_desc.decode("ascii", "replace")
-        info = {"cfa_pattern": "".join(colours[i] for i in raw.raw_pattern.flat)
-                if raw.raw_pattern is not None else None,
-                "black_levels": black_levels.tolist(), "white_level": int(raw.white_level),
-                "raw_shape": list(visible.shape), "exposure_s": float(raw.other.shutter_speed)}
-    return image, info
-
-
-def _libraw_reason(exc: Exception) -> str:
-    reason = exc.args[0] if exc.args else type(exc).__name__
-    text = reason.decode("utf-8", "replace") if isinstance(reason, bytes) else str(reason)
-    return f"{type(exc).__name__}: {text}"
+DEFAULT_EXTENSIONS = RAW_EXTENSIONS
 
 
 class RawFolderCamera(CameraSettings, LoopStream, BaseDevice):
@@ -202,7 +158,7 @@ class RawFolderCamera(CameraSettings, LoopStream, BaseDevice):
             image, info = decode_raw_half_size(path)
             timestamp_s = path.stat().st_mtime
         except (rawpy.LibRawError, ValueError, OSError) as exc:
-            reason = _libraw_reason(exc) if isinstance(exc, rawpy.LibRawError) else str(exc)
+            reason = libraw_reason(exc) if isinstance(exc, rawpy.LibRawError) else str(exc)
             raise DeviceProtocolError(f"raw-folder-camera: cannot decode RAW file {str(path)!r}: "
                                       f"{reason}", port=self.url) from None
         self._shape = image.shape
