@@ -115,17 +115,26 @@ def segment_block(block: np.ndarray, t: np.ndarray, refs: References,
         filtered = ~lit & refs.lit[None]
     occupancy = np.where(filtered == raw, grey, filtered.astype(np.float32))
     stored = np.rint(occupancy * FULL).astype(np.uint8)
-    return stored, box_statistics(stored >= 128, refs.lit)
+    return stored, box_statistics(stored >= 128, refs.lit, params.shadow_gap_px,
+                                  params.horizontal_min_height_px)
 
 
-def box_statistics(obj: np.ndarray, lit: np.ndarray) -> dict:
+def box_statistics(obj: np.ndarray, lit: np.ndarray, gap_px: int = 0,
+                   min_height_px: int = 0) -> dict:
     """Per block: object pixels touching each side's edge run and the object's extent.
 
     A dark run reaching the left or right image edge (through pixels outside the sheet too)
     is a candidate shadow; the object's box is the extent of the object pixels outside such
-    runs, for each side the shadows may be on.
+    runs, for each side the shadows may be on, without features under ``min_height_px``
+    high (needle shadows that leave a tilted sheet before the image edge).
     """
     dark = obj | ~lit[None]
+    if gap_px > 0:
+        # noise breaks a shadow's edge rows into fragments: short lit gaps do not end a run
+        pad = gap_px + 1
+        padded = np.pad(dark, ((0, 0), (0, 0), (pad, pad)), constant_values=True)
+        dark = ndimage.binary_closing(padded, structure=np.ones((1, 1, gap_px + 1), bool))[
+            :, :, pad:-pad]
     width = obj.shape[2]
     lit_pixels = ~dark
     # right edge run starts after the last lit pixel of the row; left ends before the first
@@ -133,16 +142,20 @@ def box_statistics(obj: np.ndarray, lit: np.ndarray) -> dict:
     right_start = np.where(any_lit, width - np.argmax(lit_pixels[:, :, ::-1], axis=2), 0)
     left_stop = np.where(any_lit, np.argmax(lit_pixels, axis=2), width)
     u = np.arange(width)
+    solid = obj if min_height_px <= 1 else ndimage.binary_opening(
+        obj, structure=np.ones((1, min_height_px, 1), bool))
     stats = {}
     for side, outside in (("right", u[None, None] >= right_start[..., None]),
                           ("left", u[None, None] < left_stop[..., None])):
         run_object = obj & outside
-        inner = obj & ~outside
+        inner = solid & ~outside
         stats[side] = {"run_pixels": int(run_object.sum()),
                        "t": np.flatnonzero(inner.any(axis=(1, 2))),
                        "v": np.flatnonzero(inner.any(axis=(0, 2))),
                        "u": np.flatnonzero(inner.any(axis=(0, 1)))}
     stats["edge_columns"] = (int(obj[:, :, 0].sum()), int(obj[:, :, -1].sum()))
+    stats["columns"] = obj.sum(axis=(0, 1))
+    stats["solid_u"] = np.flatnonzero(solid.any(axis=(0, 1)))
     return stats
 
 
@@ -163,7 +176,12 @@ def merge_box(stats: list[tuple[int, dict]], shape_vu: tuple[int, int],
     `VolumeError` when no object is left or it touches the image's edge."""
     right_runs = sum(s["right"]["run_pixels"] for _, s in stats)
     left_runs = sum(s["left"]["run_pixels"] for _, s in stats)
-    shadow_side = "left" if left_runs > right_runs else "right"
+    # shadows run away from the laser: to the image edge, or at least beyond the object
+    columns = sum(s["columns"] for _, s in stats)
+    solid = np.concatenate([s["solid_u"] for _, s in stats])
+    beyond = (0, 0) if len(solid) == 0 else (int(columns[:solid.min()].sum()),
+                                             int(columns[solid.max() + 1:].sum()))
+    shadow_side = "left" if (left_runs, beyond[0]) > (right_runs, beyond[1]) else "right"
     laser_side = "right" if shadow_side == "left" else "left"
     t_all, v_all, u_all = [], [], []
     for first, s in stats:

@@ -50,6 +50,9 @@ class VolumeParams:
         (seed: 200).
     shadow_margin_px
         Step 3: columns between the object's bounding box and where shadow features count.
+    shadow_gap_px
+        Step 3: lit gaps of up to this many pixels do not end a dark run reaching the image
+        edge (noise breaks a shadow's edge rows).
     shadow_lit_columns
         Step 3: a shadow's trace ends after this many consecutive columns whose cross-section
         is entirely lit.
@@ -81,6 +84,7 @@ class VolumeParams:
     lit_fraction: float = 0.2
     min_region_px: int = 200
     shadow_margin_px: int = 2
+    shadow_gap_px: int = 6
     shadow_lit_columns: int = 2
     shadow_dilate_px: int = 1
     max_shadow_fraction: float = 0.25
@@ -101,7 +105,7 @@ class VolumeParams:
         self._require("reference_median_px", _is_int(self.reference_median_px)
                       and self.reference_median_px >= 1 and self.reference_median_px % 2 == 1,
                       "an odd integer ≥ 1")
-        for name, low in (("min_region_px", 0), ("reference_gap_frames", 0), ("shadow_margin_px", 0),
+        for name, low in (("min_region_px", 0), ("reference_gap_frames", 0), ("shadow_margin_px", 0), ("shadow_gap_px", 0),
                           ("shadow_lit_columns", 1), ("shadow_dilate_px", 0),
                           ("diffusion_iterations", 0), ("horizontal_min_height_px", 0),
                           ("margin_voxels", 0), ("downsample", 1), ("lattice_voxels", 2),
