@@ -34,6 +34,12 @@ from processing.rig.shapes import BUILTIN_SHAPES, ShapeError, read_mesh
 from processing.rig.target import TARGET_KINDS, CalibrationTarget
 
 GALVO_RANGE_DEG = (-10.0, 10.0)
+#: Target orientations of a volume-mode calibration. The volume sheets enter from the side
+#: (+x) at a few degrees to the plate's faces at 0° and 180°: at 0° they would reach the
+#: camera-facing face from behind (the plate's own shadow hides the line). Turned by 20°
+#: clockwise (340°, 160°), each face meets the sheets from the camera's side at about 25°, so
+#: the line sweeps across it.
+VOLUME_CALIBRATION_ORIENTATIONS = "340,160"
 TURNTABLE_SPEED_DEG_PER_S = 360.0
 
 
@@ -51,11 +57,22 @@ def register(subparsers) -> None:
                       help="turntable angles in degrees, e.g. 0,60,120")
     scan.add_argument("--artifacts", default="", metavar="NAME,…",
                       help=f"optional artifacts: {', '.join(ARTIFACTS)}")
+    scan.add_argument("--inclusions", type=int, default=None, metavar="N",
+                      help="N opaque inclusions inside the object casting needle shadows "
+                           "(turns the needles artifact on)")
+    scan.add_argument("--index-mismatch", action="store_true",
+                      help="volume mode: the liquid matches the glass at the laser line only, "
+                           "so the fluorescence refracts at the object (rig [liquid] table)")
     _common(scan)
     scan.set_defaults(func=simulate_scan)
     calib = sub.add_parser("calibration", help="target and target/sheet images per orientation")
     calib.add_argument("--target", choices=TARGET_KINDS, default="dots")
-    calib.add_argument("--orientations", default="0,180", metavar="DEG,…")
+    calib.add_argument("--mode", choices=("surface", "volume"), default="surface",
+                       help="scan geometry to calibrate: the projector and liquid index of "
+                            "surface or volume scans (the target is opaque in both)")
+    calib.add_argument("--orientations", default=None, metavar="DEG,…",
+                       help="turntable angles of the target (default 0,180; volume mode "
+                            f"{VOLUME_CALIBRATION_ORIENTATIONS})")
     calib.add_argument("--sheets", type=int, default=12, help="sheets per orientation")
     calib.add_argument("--sheet-count", type=int, default=256,
                        help="sheets of a full sweep")
@@ -131,6 +148,7 @@ def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: Sce
         spec, mapping, folder=out, attributes={"ground_truth": truth},
         prepare=lambda folder: write_ground_truth_mesh(folder, setup)))
     result["seconds_total"] = round(time.perf_counter() - start, 3)
+    result["mode"] = setup.mode
     return result
 
 
@@ -148,6 +166,14 @@ def simulate_scan(args: argparse.Namespace) -> int:
         raise CommandError(f"--frames must be at least 2, got {args.frames}")
     angles = parse_degrees(args.orientations, "--orientations")
     artifacts = tuple(a.strip() for a in args.artifacts.split(",") if a.strip())
+    inclusions = 0
+    if args.inclusions is not None:
+        if args.inclusions < 1:
+            raise CommandError(f"--inclusions must be at least 1, got {args.inclusions}")
+        inclusions, artifacts = args.inclusions, (*artifacts, "needles")
+    if args.index_mismatch and args.mode != "volume":
+        raise CommandError("--index-mismatch needs --mode volume (a surface scan sees the "
+                           "object's surface, not through it)")
     if args.mesh is not None:
         try:
             read_mesh(args.mesh)
@@ -158,7 +184,8 @@ def simulate_scan(args: argparse.Namespace) -> int:
         object_spec = args.shape or "sphere"
     try:
         setup = SceneSetup(rig=_load_rig(args.rig), object=object_spec, size_mm=args.size_mm,
-                           mode=args.mode, artifacts=artifacts, seed=args.seed)
+                           mode=args.mode, artifacts=artifacts, seed=args.seed,
+                           inclusions=inclusions, index_mismatch=bool(args.index_mismatch))
     except (RigError, ShapeError) as exc:
         raise CommandError(str(exc)) from None
     result = run_simulation(args.out, "sweep", {"sheets": args.frames, "angles_rad": angles},
@@ -172,13 +199,15 @@ def simulate_calibration(args: argparse.Namespace) -> int:
     from processing.calibration.targets import definition_from_rig_target
 
     width, height = parse_resolution(args.resolution)
-    angles = parse_degrees(args.orientations, "--orientations")
+    orientations = args.orientations or (VOLUME_CALIBRATION_ORIENTATIONS
+                                         if args.mode == "volume" else "0,180")
+    angles = parse_degrees(orientations, "--orientations")
     if not 1 <= args.sheets <= args.sheet_count:
         raise CommandError(f"--sheets must be within 1 … --sheet-count ({args.sheet_count}), "
                            f"got {args.sheets}")
     if args.probe_sheets < 2:
         raise CommandError(f"--probe-sheets must be at least 2, got {args.probe_sheets}")
-    setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed,
+    setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed, mode=args.mode,
                        target=CalibrationTarget(kind=args.target))
     params: dict[str, Any] = {"sheets": args.sheets, "sheet_count": args.sheet_count,
                               "angles_rad": angles}

@@ -11,7 +11,9 @@ Scene settings (the rig configuration, stored with a session's profile so that a
 session renders the same scene): ``rig`` (rig TOML file path or inline table, default
 ``resources/rigs/default.toml``), ``object`` (built-in shape name or mesh file), ``size_mm``,
 ``mode`` ("surface" or "volume"), ``artifacts`` (list), ``target`` ("dots"/"chessboard":
-the calibration target is mounted instead of the object). They are applied to the scene at
+the calibration target is mounted instead of the object), ``inclusions`` (count of the
+``needles`` artifact's inclusion spheres) and ``index_mismatch`` (volume mode: the fluorescence
+refracts at the object, `processing.rig.scene.SceneSetup`). They are applied to the scene at
 `SimCamera.connect`.
 
 Determinism: a frame's noise is drawn from ``numpy.random.default_rng([seed, frame_seed])``,
@@ -42,7 +44,8 @@ from processing.rig.render import existing_shared_renderer, shared_renderer
 log = logging.getLogger(__name__)
 
 ROOM_LIGHT_SOURCE = "room"
-SCENE_SETTINGS = frozenset({"rig", "object", "size_mm", "mode", "artifacts", "target"})
+SCENE_SETTINGS = frozenset({"rig", "object", "size_mm", "mode", "artifacts", "target",
+                            "inclusions", "index_mismatch"})
 
 
 def render_frame(snapshot: SceneSnapshot, shape: tuple[int, int], exposure_s: float,

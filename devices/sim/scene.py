@@ -49,7 +49,9 @@ def setup_from_settings(settings: Mapping[str, Any], *, seed: int = 0) -> SceneS
                           size_mm=float(settings.get("size_mm", 40.0)),
                           mode=str(settings.get("mode", "surface")),
                           artifacts=tuple(artifacts), seed=int(seed),
-                          target=CalibrationTarget(kind=target) if target else None)
+                          target=CalibrationTarget(kind=target) if target else None,
+                          inclusions=settings.get("inclusions", 0),
+                          index_mismatch=settings.get("index_mismatch", False))
     except RigError as exc:
         raise ValueError(f"sim-camera: {exc}") from None
 

@@ -17,7 +17,9 @@ key                    shape, dtype                meaning
 ``volume_bounds_mm``   (2, 3), float64             min and max corner of the calibrated volume
 ``metadata_json``      (), str                     JSON: camera_resolution [width, height],
                                                    target, orientations_deg, residuals,
-                                                   sheet_model, created, software_version, …
+                                                   sheet_model, created, software_version,
+                                                   mode ("surface"/"volume": the scan
+                                                   geometry; files without it: "surface"), …
 ``laser_direction``    (V, U, 2), float32          optional: unit image direction (l_u, l_v)
                                                    of the laser ray at each pixel (NaN:
                                                    unknown), `processing.calibration.laser`
@@ -85,6 +87,7 @@ def save_calibration(path: str | Path, calibration: ScannerCalibration) -> Path:
     path = Path(path)
     rays = calibration.rays
     meta = dict(calibration.metadata)
+    meta.setdefault("mode", "surface")
     meta.update(camera_resolution=list(calibration.resolution),
                 sheet_model=calibration.sheets.name, sheet_t_degree=calibration.sheets.t_degree,
                 software_version=software_version(),
@@ -177,6 +180,9 @@ def _check_arrays(arrays: dict[str, np.ndarray], source: str,
     if expected_resolution is not None and tuple(resolution) != tuple(expected_resolution):
         raise bad("camera_resolution", f"{expected_resolution[0]}×{expected_resolution[1]} "
                   "(the camera's)", f"{resolution[0]}×{resolution[1]}")
+    meta.setdefault("mode", "surface")            # files from before volume calibrations
+    if meta["mode"] not in ("surface", "volume"):
+        raise bad("metadata_json.mode", '"surface" or "volume"', repr(meta["mode"]))
     written = str(meta.get("software_version", "0"))
     if _version_tuple(written)[:2] > _version_tuple(software_version())[:2]:
         raise bad("metadata_json.software_version", f"≤ {software_version()} (this studio)",

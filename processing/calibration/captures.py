@@ -58,6 +58,7 @@ class SessionCaptures:
     sheet_count: int | None = None        # sheets of a full sweep (the plan's sheet_count)
     rig: dict[str, Any] | None = None     # the rig description the profile names (nominal)
     skipped: list[int] = field(default_factory=list)   # missing/damaged frames left out
+    mode: str | None = None               # scan mode recorded ("surface"/"volume"), if known
 
 
 def session_target(attributes: dict[str, Any]) -> TargetDefinition | None:
@@ -88,6 +89,7 @@ def read_session_captures(reader, *, skip_damaged: bool = False) -> SessionCaptu
         No frames, no target frame, a missing or damaged frame, frames whose resolution differs
         from the camera's in the stored profile.
     """
+    from processing.calibration.compatibility import session_mode
     from processing.io.session import FrameError
 
     skipped = reader.bad_frames() if skip_damaged else []
@@ -114,7 +116,8 @@ def read_session_captures(reader, *, skip_damaged: bool = False) -> SessionCaptu
     return SessionCaptures(captures, target, full_scale, (width, height),
                            reader.attributes.get("ground_truth"), used,
                            int(sheet_count) if isinstance(sheet_count, int) else None,
-                           rig_from_profile(reader.attributes.get("profile")), skipped)
+                           rig_from_profile(reader.attributes.get("profile")), skipped,
+                           session_mode(reader.attributes))
 
 
 def load_session_captures(session: str | Path, *, skip_damaged: bool = False

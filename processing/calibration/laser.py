@@ -97,12 +97,12 @@ def _one_sided_gradient(field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
-def projector_from_rig(rig: dict[str, Any], width: int, height: int
+def projector_from_rig(rig: dict[str, Any], width: int, height: int, mode: str = "surface"
                        ) -> tuple[GalvoProjector, float]:
-    """The surface-mode projector and liquid index of a rig description (`load_rig` dict)."""
+    """The projector and liquid index of scan ``mode`` of a rig description (`load_rig` dict)."""
     from processing.rig.description import RigError, RigGeometry, load_rig
     try:
-        geometry = RigGeometry(load_rig(rig), width, height, "surface")
+        geometry = RigGeometry(load_rig(rig), width, height, mode)
     except (RigError, KeyError, TypeError, ValueError) as exc:
         raise CalibrationError(f"rig description unusable for the laser direction: {exc}") \
             from None

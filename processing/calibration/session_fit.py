@@ -37,6 +37,7 @@ def fit_captures(captures: SessionCaptures, *, target: str | Path | TargetDefini
     metadata: dict = {"source_session": str(source)} if source else {}
     if captures.sheet_count is not None:
         metadata["sheet_count"] = captures.sheet_count      # the sweep the indices t refer to
+    metadata["mode"] = captures.mode or "surface"           # the scan geometry calibrated
     try:
         fit = calibrate_scanner(captures.captures, definition, full_scale=captures.full_scale,
                                 sheet_edge=sheet_edge, baseline=baseline,
@@ -59,7 +60,8 @@ def add_laser_directions(fit: ScannerFit, captures: SessionCaptures) -> None:
         calibration.metadata["laser_direction"] = "none: the detection parameter applies"
         return
     width, height = captures.resolution
-    projector, n_liquid = projector_from_rig(captures.rig, width, height)
+    projector, n_liquid = projector_from_rig(captures.rig, width, height,
+                                             captures.mode or "surface")
     calibration.laser_direction = laser_image_directions(calibration.rays, projector, n_liquid)
     position = ", ".join(f"{c:.0f}" for c in projector.position_mm)
     calibration.metadata["laser_direction"] = (f"per pixel, from the rig's projector at "
@@ -70,6 +72,7 @@ def fit_report(fit: ScannerFit, captures: SessionCaptures) -> dict[str, Any]:
     """The fit's summary plus, for a simulated session, its ground-truth errors."""
     data = fit.summary()
     data["laser_direction"] = fit.calibration.metadata.get("laser_direction")
+    data["mode"] = fit.calibration.metadata.get("mode", "surface")
     if fit.baseline_camera is not None:
         data["baseline"] = {"model": "pinhole camera + planar sheets",
                             "pinhole_rms_px": fit.baseline_camera.rms_px,

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
+from processing.calibration.compatibility import (calibration_mismatch, session_mode,
+                                                  session_sheet_count)
 from processing.io.session import SessionError, SessionReader
 from processing.mesh.merge import merge_scans, to_object_frame
 from processing.mesh.surface import (SurfaceReconstruction, reconstruct_surface,
@@ -116,7 +117,8 @@ def reconstruct_session_surface(reader: SessionReader, calibration,
     problem = calibration_mismatch(calibration, resolution=(width, height),
                                    sheet_count=session_sheet_count(reader.attributes),
                                    calibration_name=calibration_name,
-                                   data_name=f"the frames of {reader.path}")
+                                   data_name=f"the frames of {reader.path}",
+                                   mode=session_mode(reader.attributes))
     if problem:
         raise DetectionError(problem)
     if len(reader.frame_shape) != 2:

@@ -105,6 +105,12 @@ def _validate(rig: dict[str, Any], where: str) -> None:
                          ("sheet", "thickness_mm"), ("sheet", "reference_exposure_s"),
                          ("camera", "full_well_e")):
         _number(rig, section, key, where, positive=True)
+    for key in ("matched_wavelength_nm", "emission_wavelength_nm"):
+        _number(rig, "liquid", key, where, positive=True)
+    _number(rig, "liquid", "index_mismatch_per_nm", where)
+    if not abs(emission_index_ratio(rig)) < 0.2:
+        raise RigError(f"{where}: [liquid] index mismatch {emission_index_ratio(rig):+.3f} is "
+                       "beyond a near-matched liquid (|Δn| < 0.2): check index_mismatch_per_nm")
     for section, key in (("liquid", "attenuation_per_mm"), ("sheet", "peak_electrons"),
                          ("optics", "longpass_leak"), ("optics", "ambient_electrons"),
                          ("optics", "dark_electrons"), ("camera", "read_noise_e")):
@@ -119,6 +125,20 @@ def _validate(rig: dict[str, Any], where: str) -> None:
         _vector(table["aim_mm"], 3, f"[projector.{mode}].aim_mm", where)
         _number({f"projector.{mode}": table}, f"projector.{mode}", "fan_half_angle_deg", where,
                 positive=True)
+
+
+def emission_index_ratio(rig: dict[str, Any]) -> float:
+    """Δn: the object's index over the liquid's at the emission wavelength, minus 1.
+
+    The liquid is matched to the glass at ``matched_wavelength_nm`` (the laser line); the
+    mismatch grows linearly with the wavelength distance of the fluorescence from it,
+    Δn = ``index_mismatch_per_nm`` · |``emission_wavelength_nm`` − ``matched_wavelength_nm``|
+    (seed §3.4.1, §3.7). A viewing ray crossing into the object refracts with relative index
+    1 + Δn (Snell), and with 1 / (1 + Δn) when it leaves.
+    """
+    liquid = rig["liquid"]
+    return float(liquid["index_mismatch_per_nm"]) * abs(
+        float(liquid["emission_wavelength_nm"]) - float(liquid["matched_wavelength_nm"]))
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,14 @@ Light transport, per camera pixel:
 * the viewing ray refracts at both faces of the front wall (`cross_wall`) and runs straight
   through the liquid (and, in volume mode, through the index-matched object);
 * in surface mode it stops at the first object hit (opaque, non-fluorescent object); in
-  volume mode the liquid glows around the object, which stays dark (seed Fig. 3.15);
+  volume mode the liquid glows around the object, which stays dark (seed Fig. 3.15); a
+  mounted calibration target is opaque in both modes (it stops the sheet and the view);
+* volume mode with ``index_mismatch``: the liquid matches the glass at the laser line only, so
+  the sheets stay planar but the fluorescence refracts at every crossing of the object (Snell,
+  relative index 1 + Δn, `description.emission_index_ratio`; seed §3.7, Fig. 3.20): each
+  viewing ray becomes a polyline (`ViewingPaths`, traced by `trace_path` with the VTK cell
+  normals), and every point "at distance s along the ray" is the point at arc length s along
+  the pixel's path. Without the mismatch a path is the straight ray, computed as before;
 * a point x of the liquid is lit by the sheet ray (θ, φ) that reaches it (the inverse map of
   `GalvoProjector.sheet_coordinates`), unless that ray hit the object (surface mode) or an
   inclusion before x — looked up in a table of first hits of the fan rays (ray/mesh
@@ -41,7 +48,7 @@ from scipy.special import erf
 from processing.optics.beer_lambert import transmitted_fraction
 from processing.optics.refraction import cross_wall
 from processing.optics.sensor import SensorModel, expose
-from processing.rig.description import RigGeometry
+from processing.rig.description import RigGeometry, emission_index_ratio
 from processing.rig.scene import SceneSetup, inclusion_spheres
 from processing.rig.shapes import turntable_rotation
 
@@ -143,6 +150,97 @@ def sphere_first_hits(origins: np.ndarray, directions: np.ndarray, centres: np.n
     return best
 
 
+MAX_BENDS = 12              # refractions traced along one viewing path (index mismatch)
+MIN_SEGMENT_MM = 1e-5       # a crossing closer than this to a bend is the bend itself
+
+
+def trace_path(intersector: MeshIntersector, origin: np.ndarray, direction: np.ndarray,
+               length_mm: float, relative_index: float, exit_distance: Callable
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The refracted path of one viewing ray through a clear object in the liquid.
+
+    From ``origin`` along unit ``direction`` (``length_mm`` to the tank's far side), the ray
+    refracts at each crossing of the mesh: into the object with indices 1 → ``relative_index``,
+    out of it with the inverse (vector Snell's law on the crossed cell's normal; a totally
+    reflected ray reflects and stays inside). ``exit_distance(points, directions)`` gives the
+    distance to where a segment leaves the tank.
+
+    Returns
+    -------
+    crossings_s, cells, bend_points, bend_directions, end_s
+        Arc lengths of the crossings along the path and the crossed cells, the crossing points
+        and the directions after them ((k, 3) each), and the path's arc length at the tank.
+    """
+    from processing.optics.refraction import refract
+
+    point, d = np.asarray(origin, float), np.asarray(direction, float)
+    travelled, remaining = 0.0, float(length_mm)
+    crossings, cells, points, directions = [], [], [], []
+    inside = False
+    for _ in range(MAX_BENDS):
+        s, ids = intersector.hits(point, d, remaining)
+        keep = s > MIN_SEGMENT_MM
+        s, ids = s[keep], ids[keep]
+        if not s.size:
+            break
+        point = point + s[0] * d
+        travelled += float(s[0])
+        normal = intersector.cell_normals[ids[0]]
+        n_from, n_to = (relative_index, 1.0) if inside else (1.0, relative_index)
+        bent, tir = refract(d[None, :], normal, n_from, n_to)
+        if tir[0]:
+            oriented = normal if float(normal @ d) < 0 else -normal
+            d = d - 2.0 * float(d @ oriented) * oriented
+        else:
+            d = bent[0] / np.linalg.norm(bent[0])
+            inside = not inside
+        crossings.append(travelled)
+        cells.append(int(ids[0]))
+        points.append(point)
+        directions.append(d)
+        remaining = float(exit_distance(point[None, :], d[None, :])[0])
+    end = travelled + remaining
+    return (np.array(crossings), np.array(cells, dtype=np.int64),
+            np.array(points).reshape(-1, 3), np.array(directions).reshape(-1, 3), end)
+
+
+@dataclass
+class ViewingPaths:
+    """The bent viewing rays of one turntable angle (index mismatch), per pixel.
+
+    Bend k of pixel i is at arc length ``bend_s[i, k]`` (sorted; ``inf`` where unused) at
+    ``bend_points[i, k]``, after which the path runs along ``bend_directions[i, k]``; before
+    the first bend it is the straight ray ``o + s·d``.
+    """
+
+    bend_s: np.ndarray            # (N, MAX_BENDS)
+    bend_points: np.ndarray       # (N, MAX_BENDS, 3)
+    bend_directions: np.ndarray   # (N, MAX_BENDS, 3)
+
+    @classmethod
+    def straight(cls, n: int) -> ViewingPaths:
+        return cls(np.full((n, MAX_BENDS), np.inf), np.zeros((n, MAX_BENDS, 3)),
+                   np.zeros((n, MAX_BENDS, 3)))
+
+    def points(self, rows, origins: np.ndarray, directions: np.ndarray,
+               s: np.ndarray) -> np.ndarray:
+        """Points at arc lengths ``s`` ((m,) or (m, K)) along the paths of pixels ``rows``
+        (an index array or a slice; ``origins``/``directions`` their straight rays)."""
+        bend_s = self.bend_s[rows]
+        flat = s.ndim == 1
+        s2 = s[:, None] if flat else s
+        straight = origins[:, None, :] + s2[..., None] * directions[:, None, :]
+        k = np.sum(bend_s[:, None, :] <= s2[..., None], axis=-1)        # bends passed
+        bent = k > 0
+        if bent.any():
+            r, c = np.nonzero(bent)
+            j = k[r, c] - 1
+            point = self.bend_points[rows][r, j]
+            step = (s2[r, c] - bend_s[r, j])[:, None]
+            straight[r, c] = point + step * self.bend_directions[rows][r, j]
+        return straight[:, 0] if flat else straight
+
+
 # --- per-angle precomputation -----------------------------------------------------------------
 
 @dataclass
@@ -189,6 +287,7 @@ class AnglePrecompute:
     speck_amp: np.ndarray
     shadow: ShadowTable
     first_hit_mm: np.ndarray   # (N,) viewing-ray distance in the liquid to the object (inf)
+    paths: ViewingPaths | None = None   # bent viewing rays (index mismatch); None: straight
 
 
 class RigRenderer:
@@ -354,7 +453,8 @@ class RigRenderer:
                 "liquid_direction": sc.liquid_direction, "in_fan": in_fan}
 
     def _shadow_table(self, intersector: MeshIntersector, inclusions, galvo_range,
-                      on_progress: Callable[[float], None] | None = None) -> ShadowTable:
+                      on_progress: Callable[[float], None] | None = None,
+                      opaque: bool | None = None) -> ShadowTable:
         g = self.geometry
         n_g = int(np.clip(2 * self.width, 192, 1600))
         n_f = int(np.clip(self.height, 96, 960))
@@ -368,7 +468,9 @@ class RigRenderer:
         dirs = np.where(rays.valid[:, None], rays.liquid_directions, np.array([0.0, 0.0, 1.0]))
         lengths = np.where(rays.valid, g.tank.exit_distance(origins, dirs), 0.0)
         first = np.full(len(origins), np.inf)
-        if self.setup.mode == "surface":      # an opaque object (or target) stops the sheet
+        if opaque is None:
+            opaque = self.setup.mode == "surface" or self.setup.target is not None
+        if opaque:                            # an opaque object (or target) stops the sheet
             first = intersector.first_hits(origins, dirs, lengths, on_progress=on_progress)
         if len(inclusions[1]):
             first = np.minimum(first, sphere_first_hits(origins, dirs, *inclusions))
@@ -381,6 +483,12 @@ class RigRenderer:
         n = len(self.ray_origins)
         o, d, valid = self.ray_origins, self.ray_directions, self.ray_valid
         exit_mm = self.ray_exit_mm
+        opaque = setup.mode == "surface" or setup.target is not None
+        # with an index mismatch the viewing rays bend at the object (a target is opaque)
+        paths = ViewingPaths.straight(n) if (setup.index_mismatch and not opaque) else None
+        if paths is not None:
+            exit_mm = exit_mm.copy()           # the bent path's length to the far wall
+            relative_index = 1.0 + emission_index_ratio(setup.rig)
         # object crossings along every viewing ray
         first_hit = np.full(n, np.inf)
         hit_cell = np.full(n, -1, dtype=np.int64)
@@ -390,11 +498,19 @@ class RigRenderer:
         crossings_done = self._stage("crossings", len(candidates))
         for start in range(0, len(candidates), PROGRESS_RAYS):
             for i in candidates[start:start + PROGRESS_RAYS]:
-                s, cells = intersector.hits(o[i], d[i], float(exit_mm[i]))
+                if paths is None:
+                    s, cells = intersector.hits(o[i], d[i], float(exit_mm[i]))
+                else:
+                    s, cells, bend_p, bend_d, exit_mm[i] = trace_path(
+                        intersector, o[i], d[i], float(exit_mm[i]), relative_index,
+                        g.tank.exit_distance)
+                    paths.bend_s[i, :len(s)] = s
+                    paths.bend_points[i, :len(s)] = bend_p
+                    paths.bend_directions[i, :len(s)] = bend_d
                 if not s.size:
                     continue
                 first_hit[i], hit_cell[i] = s[0], cells[0]
-                if setup.mode == "surface":
+                if opaque:
                     intervals[i, 0, 1] = s[0]
                 else:                              # liquid segments between the crossings
                     bounds = np.concatenate([[0.0], s, [exit_mm[i]]])
@@ -404,14 +520,16 @@ class RigRenderer:
                     for j, (a, b) in enumerate(segments[:MAX_INTERVALS]):
                         intervals[i, j] = (a, b)
             crossings_done(start + PROGRESS_RAYS)
-        visible_end = np.where(setup.mode == "surface", np.minimum(first_hit, exit_mm), exit_mm)
+        visible_end = np.where(opaque, np.minimum(first_hit, exit_mm), exit_mm)
         visible_end = np.where(valid, visible_end, 0.0)
         # galvo range seen by the camera: θ at the wall and at the visible end of each ray
+        far_ends = (o + visible_end[:, None] * d) if paths is None else \
+            paths.points(slice(None), o, d, visible_end)
         ends = g.projector.sheet_coordinates(
-            np.concatenate([o[valid], (o + visible_end[:, None] * d)[valid]]), g.n_liquid).galvo_rad
+            np.concatenate([o[valid], far_ends[valid]]), g.n_liquid).galvo_rad
         galvo_range = (float(ends.min()), float(ends.max())) if ends.size else (-0.2, 0.2)
         shadows_done = self._stage("shadows", 1)
-        shadow = self._shadow_table(intersector, inclusions, galvo_range, shadows_done)
+        shadow = self._shadow_table(intersector, inclusions, galvo_range, shadows_done, opaque)
         shadows_done(1)
         pre = AnglePrecompute(
             galvo_lo=np.zeros(n, np.float32), galvo_span=np.ones(n, np.float32),
@@ -421,7 +539,8 @@ class RigRenderer:
             sigma_galvo=np.ones(n, np.float32), hit_galvo=np.full(n, np.nan, np.float32),
             surface_amp=np.zeros(n, np.float32), ambient=np.zeros(n, np.float32),
             speck_index=np.empty(0, np.int64), speck_galvo=np.empty(0, np.float32),
-            speck_amp=np.empty(0, np.float32), shadow=shadow, first_hit_mm=first_hit)
+            speck_amp=np.empty(0, np.float32), shadow=shadow, first_hit_mm=first_hit,
+            paths=paths)
         blocks = [slice(start, min(start + CHUNK, n)) for start in range(0, n, CHUNK)]
         blocks_done, finished = self._stage("blocks", len(blocks)), itertools.count(1)
 
@@ -447,7 +566,7 @@ class RigRenderer:
         m = len(o)
         # coarse θ(s) along each ray, made monotonic (it is, for both rig layouts)
         s_coarse = end[:, None] * np.linspace(0.0, 1.0, COARSE_SAMPLES)[None, :]
-        pts = o[:, None, :] + s_coarse[..., None] * d[:, None, :]
+        pts = self._along(pre, block, o, d, s_coarse)
         theta = g.projector.sheet_coordinates(pts, g.n_liquid).galvo_rad
         grad_coarse = self._galvo_gradient_norm(pts.reshape(-1, 3), theta.reshape(-1)
                                                 ).reshape(theta.shape)
@@ -468,7 +587,7 @@ class RigRenderer:
             slope = np.where(inside, dt / np.where(ds > 0, ds, 1.0), slope)
             grad_nodes = np.where(inside, grad_coarse[:, k:k + 1] * (1 - frac)
                                   + grad_coarse[:, k + 1:k + 2] * frac, grad_nodes)
-        nodes = o[:, None, :] + s_nodes[..., None] * d[:, None, :]
+        nodes = self._along(pre, block, o, d, s_nodes)
         flux = self._flux(nodes, pre.shadow)
         # nodes keep the smooth part; shadow edges become exact window bounds (below)
         smooth = flux["unshadowed"]
@@ -495,12 +614,12 @@ class RigRenderer:
         mixed = np.flatnonzero(valid & lit.any(axis=1) & ~lit.all(axis=1))
         if mixed.size:
             self._split_at_shadow_edges(pre, mixed, o, d, s_nodes, lit, targets,
-                                        window_a, window_b)
+                                        window_a, window_b, block)
         pre.window_a[block] = window_a.astype(np.float32)
         pre.window_b[block] = window_b.astype(np.float32)
 
     def _split_at_shadow_edges(self, pre, rows, o, d, s_nodes, lit, targets, window_a,
-                               window_b) -> None:
+                               window_b, block: slice = slice(None)) -> None:
         """Cut the visible windows of ``rows`` where the ray enters or leaves a shadow.
 
         Each change of the lit state between two nodes is refined by bisection along the ray
@@ -514,13 +633,13 @@ class RigRenderer:
         lit_lo = lit[pix, m_idx]
         for _ in range(EDGE_BISECTIONS):
             s_mid = 0.5 * (s_lo + s_hi)
-            pts = o[pix] + s_mid[:, None] * d[pix]
+            pts = self._along(pre, _rows_of(block, pix), o[pix], d[pix], s_mid)
             mid_lit = self._flux(pts, pre.shadow)["lit"] >= 0.5
             same = mid_lit == lit_lo
             s_lo, s_hi = np.where(same, s_mid, s_lo), np.where(same, s_hi, s_mid)
         edge = 0.5 * (s_lo + s_hi)
-        edge_theta = g.projector.sheet_coordinates(o[pix] + edge[:, None] * d[pix],
-                                                   g.n_liquid).galvo_rad
+        edge_theta = g.projector.sheet_coordinates(
+            self._along(pre, _rows_of(block, pix), o[pix], d[pix], edge), g.n_liquid).galvo_rad
         for r in np.unique(r_idx):
             p = rows[r]
             mine = r_idx == r
@@ -546,6 +665,15 @@ class RigRenderer:
             for j, (a, b) in enumerate(windows[:MAX_INTERVALS]):
                 window_a[p, j], window_b[p, j] = a, b
 
+    @staticmethod
+    def _along(pre: AnglePrecompute, rows, o: np.ndarray, d: np.ndarray,
+               s: np.ndarray) -> np.ndarray:
+        """Points at distance ``s`` ((m,) or (m, K)) along the viewing paths of pixels ``rows``
+        (straight rays ``o``, ``d``): the bent paths under an index mismatch, else o + s·d."""
+        if pre.paths is None:
+            return o + s[:, None] * d if s.ndim == 1 else o[:, None, :] + s[..., None] * d[:, None, :]
+        return pre.paths.points(rows, o, d, s)
+
     def _galvo_gradient_norm(self, points: np.ndarray, theta: np.ndarray,
                              step: float = 0.02) -> np.ndarray:
         """|∇θ| (rad/mm) of the sheet coordinate at points (θ given), forward differences."""
@@ -570,6 +698,7 @@ class RigRenderer:
     def _surface_terms(self, pre: AnglePrecompute, intersector: MeshIntersector,
                        angle: float, hit_cell: np.ndarray) -> None:
         g, setup = self.geometry, self.setup
+        opaque = setup.mode == "surface" or setup.target is not None
         optics = g.optics
         hit = np.isfinite(pre.first_hit_mm)
         idx = np.flatnonzero(hit)
@@ -589,7 +718,7 @@ class RigRenderer:
         ambient[idx] = albedo * shade
         pre.ambient[:] = (ambient * float(optics["ambient_electrons"])
                           * self.ray_valid).astype(np.float32)
-        if setup.mode != "surface" or not len(idx):
+        if not opaque or not len(idx):
             return
         flux = self._flux(points, pre.shadow)
         incident = flux["liquid_direction"]
@@ -621,12 +750,18 @@ class RigRenderer:
         visible = self.ray_valid[pixels] & (depth < visible_end[pixels])
         pixels, depth, kind_bubble, strength = (pixels[visible], depth[visible],
                                                 kind_bubble[visible], strength[visible])
-        points = self.ray_origins[pixels] + depth[:, None] * self.ray_directions[pixels]
+        points = self._along(pre, pixels, self.ray_origins[pixels],
+                             self.ray_directions[pixels], depth)
         flux = self._flux(points, pre.shadow)
         amp = np.where(kind_bubble, -0.9, strength * g.peak_electrons * flux["flux"])
         pre.speck_index = pixels.astype(np.int64)
         pre.speck_galvo = flux["galvo_rad"].astype(np.float32)
         pre.speck_amp = amp.astype(np.float32)
+
+
+def _rows_of(block: slice, local: np.ndarray) -> np.ndarray:
+    """Pixel indices of the rows ``local`` of a block."""
+    return (block.start or 0) + local
 
 
 def _degrees_text(angle_rad: float) -> str:

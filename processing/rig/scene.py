@@ -2,6 +2,11 @@
 
 `SceneSetup` is immutable and JSON-able (stored in sessions and device profiles); its `key`
 identifies it for the renderer's caches.
+
+Volume mode extras: ``inclusions`` (the count of opaque inclusion spheres of the ``needles``
+artifact, seed §3.6.2; 0 with ``needles`` means the historical 6) and ``index_mismatch`` (the
+liquid matches the glass at the laser line only, so the fluorescence the camera sees refracts
+at every crossing of the object: seed §3.7, `processing.rig.description.emission_index_ratio`).
 """
 from __future__ import annotations
 
@@ -14,12 +19,13 @@ import numpy as np
 import pyvista as pv
 
 from processing.rig.description import MODES, RigError, load_rig
-from processing.rig.shapes import object_mesh, place_on_turntable, rotate_on_turntable
+from processing.rig.shapes import mount_object, rotate_on_turntable
 from processing.rig.target import CalibrationTarget
 
 ARTIFACTS = ("reflections", "bright_line", "particles", "needles")
 DEFAULT_OBJECT = "sphere"
 DEFAULT_SIZE_MM = 40.0
+DEFAULT_INCLUSIONS = 6      # inclusion spheres of the needles artifact when no count is given
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,6 +42,8 @@ class SceneSetup:
     artifacts: tuple[str, ...] = ()
     seed: int = 0
     target: CalibrationTarget | None = None
+    inclusions: int = 0
+    index_mismatch: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -45,7 +53,19 @@ class SceneSetup:
             raise RigError(f"unknown artifact {unknown[0]!r}; artifacts: {', '.join(ARTIFACTS)}")
         if not (isinstance(self.size_mm, (int, float)) and self.size_mm > 0):
             raise RigError(f"size_mm must be a positive number, got {self.size_mm!r}")
+        if (isinstance(self.inclusions, bool) or not isinstance(self.inclusions, int)
+                or self.inclusions < 0):
+            raise RigError(f"inclusions must be a count >= 0, got {self.inclusions!r}")
+        if not isinstance(self.index_mismatch, bool):
+            raise RigError(f"index_mismatch must be true or false, got {self.index_mismatch!r}")
         object.__setattr__(self, "artifacts", tuple(sorted(set(self.artifacts))))
+
+    @property
+    def inclusion_count(self) -> int:
+        """Inclusion spheres in the object: none without the ``needles`` artifact."""
+        if "needles" not in self.artifacts or self.target is not None:
+            return 0
+        return self.inclusions or DEFAULT_INCLUSIONS
 
     def with_changes(self, **changes: Any) -> SceneSetup:
         return replace(self, **changes)
@@ -57,13 +77,16 @@ class SceneSetup:
     def to_json(self) -> dict[str, Any]:
         return {"rig": self.rig, "object": self.object, "size_mm": self.size_mm,
                 "mode": self.mode, "artifacts": list(self.artifacts), "seed": self.seed,
-                "target": self.target.to_json() if self.target else None}
+                "target": self.target.to_json() if self.target else None,
+                "inclusions": self.inclusions, "index_mismatch": self.index_mismatch}
 
     def camera_settings(self) -> dict[str, Any]:
         """The sim-camera profile settings that rebuild this scene (stored in sessions)."""
         settings: dict[str, Any] = {"seed": self.seed, "rig": self.rig, "object": self.object,
                                     "size_mm": self.size_mm, "mode": self.mode,
-                                    "artifacts": list(self.artifacts)}
+                                    "artifacts": list(self.artifacts),
+                                    "inclusions": self.inclusions,
+                                    "index_mismatch": self.index_mismatch}
         if self.target is not None:
             settings["target"] = self.target.kind
         return settings
@@ -75,7 +98,9 @@ class SceneSetup:
                    size_mm=float(data.get("size_mm", DEFAULT_SIZE_MM)),
                    mode=data.get("mode", "surface"),
                    artifacts=tuple(data.get("artifacts", ())), seed=int(data.get("seed", 0)),
-                   target=CalibrationTarget(**target) if target else None)
+                   target=CalibrationTarget(**target) if target else None,
+                   inclusions=data.get("inclusions", 0),
+                   index_mismatch=data.get("index_mismatch", False))
 
     @property
     def key(self) -> str:
@@ -96,15 +121,46 @@ class SceneSetup:
 def _mounted_mesh(object_spec: str, size_mm: float, target_json: str) -> pv.PolyData:
     if target_json:
         return CalibrationTarget(**json.loads(target_json)).mesh()
-    return place_on_turntable(object_mesh(object_spec), size_mm)
+    return mount_object(object_spec, size_mm)
 
 
-def inclusion_spheres(setup: SceneSetup, count: int = 6) -> tuple[np.ndarray, np.ndarray]:
-    """Small opaque inclusions (centres at angle 0, radii) inside the object (seed §3.6.2)."""
+def inclusion_spheres(setup: SceneSetup, count: int | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Small opaque inclusions (centres at angle 0, radii 0.25–0.5 mm) in the object (seed
+    §3.6.2).
+
+    With an explicit ``setup.inclusions`` count each sphere lies wholly inside the object
+    (drawn in its bounding box, kept where the sphere is at least its radius + 0.2 mm inside
+    the mesh), so a non-convex object (torus, cylinders) holds them all; without one (the
+    ``needles`` artifact alone) the historical 6 draws in the bounding box's central part.
+    """
     rng = np.random.default_rng([int(setup.seed), 3])
     mesh = setup.mounted_mesh()
     low, high = np.asarray(mesh.bounds[0::2]), np.asarray(mesh.bounds[1::2])
     centre, half = (low + high) / 2, (high - low) / 2
+    if count is None and setup.inclusions > 0:
+        return _inclusions_inside(mesh, setup.inclusions, rng, low, high)
+    count = DEFAULT_INCLUSIONS if count is None else count
     points = centre + rng.uniform(-0.45, 0.45, (count, 3)) * half
     radii = rng.uniform(0.25, 0.5, count)
     return points, radii
+
+
+def _inclusions_inside(mesh: pv.PolyData, count: int, rng: np.random.Generator,
+                       low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import vtk
+
+    distance = vtk.vtkImplicitPolyDataDistance()
+    distance.SetInput(mesh)
+    centres: list[np.ndarray] = []
+    radii: list[float] = []
+    for _ in range(200):                       # rounds of candidates; a solid fills them fast
+        points = rng.uniform(low, high, (64, 3))
+        sizes = rng.uniform(0.25, 0.5, 64)
+        for point, radius in zip(points, sizes):
+            if distance.EvaluateFunction(point.tolist()) < -(radius + 0.2):
+                centres.append(point)
+                radii.append(float(radius))
+                if len(centres) == count:
+                    return np.array(centres), np.array(radii)
+    raise RigError(f"cannot place {count} inclusions inside the object (too thin?)")

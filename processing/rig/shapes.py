@@ -3,10 +3,16 @@
 A mounted object stands on the turntable (lowest point at y = 0), centred on its axis (the
 bounding box centre in x and z on the axis), scaled so that its largest bounding-box extent is
 ``size_mm``. Turning the table by α rotates it about +y (counter-clockwise seen from above).
+
+Exception: ``cylinders``, the seed's quantitative volume test (Fig. 3.19), is a fixed layout in
+absolute millimetres (`CYLINDERS`: 10 mm glass cylinders near, in the middle of and far from
+the camera) and ignores ``size_mm`` (`FIXED_SIZE_SHAPES`), so that its ground truth is the
+analytic axes and radii of `CYLINDERS` whatever the scan's size option says.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +20,48 @@ import pyvista as pv
 
 from processing.io.mesh_files import MESH_FILE_SUFFIXES, read_mesh_arrays
 
-BUILTIN_SHAPES = ("sphere", "cylinder", "goblet", "die")
+BUILTIN_SHAPES = ("sphere", "cylinder", "goblet", "die", "cylinders", "torus")
 MESH_SUFFIXES = MESH_FILE_SUFFIXES
+#: Shapes built in world millimetres, already standing on the turntable: never rescaled.
+FIXED_SIZE_SHAPES = ("cylinders",)
+#: Facets of each glass cylinder of `cylinders`: the polygon's vertices lie on the radius,
+#: its flat sides at most r·(1 − cos(π/512)) = 0.0001 mm inside it.
+CYLINDER_FACETS = 512
+
+
+@dataclass(frozen=True)
+class GlassCylinder:
+    """A vertical glass cylinder of `cylinders` at turntable angle 0 (world mm): axis through
+    (``x_mm``, ·, ``z_mm``) parallel to +y, from ``y_low_mm`` to ``y_high_mm``."""
+
+    position: str            # "near", "middle" or "far" (from the camera, which looks along +z)
+    x_mm: float
+    z_mm: float
+    radius_mm: float
+    y_low_mm: float
+    y_high_mm: float
+
+    def axis_at(self, angle_rad: float) -> np.ndarray:
+        """(x, z) of the axis with the table turned to ``angle_rad``."""
+        x, _, z = turntable_rotation(angle_rad) @ np.array([self.x_mm, 0.0, self.z_mm])
+        return np.array([x, z])
+
+    def to_json(self) -> dict:
+        return {"position": self.position, "axis_x_mm": self.x_mm, "axis_z_mm": self.z_mm,
+                "axis_direction": [0.0, 1.0, 0.0], "radius_mm": self.radius_mm,
+                "y_low_mm": self.y_low_mm, "y_high_mm": self.y_high_mm}
+
+
+#: The layout of `cylinders` (seed Fig. 3.19: 10 mm cylinders near and far from the camera,
+#: the far one seen partly through other glass). The far cylinder stands behind the middle one,
+#: overlapping it by half its width in x, so the viewing rays to its right half cross the middle
+#: cylinder first: an index mismatch bends them there and the far boundary moves most (§3.7);
+#: the near one is seen through nothing but its own glass. The layout is centred on the axis.
+CYLINDERS = (
+    GlassCylinder("near", -9.0, -17.0, 5.0, 0.0, 30.0),
+    GlassCylinder("middle", 9.0, 0.0, 5.0, 0.0, 30.0),
+    GlassCylinder("far", 4.0, 17.0, 5.0, 0.0, 30.0),
+)
 
 
 class ShapeError(ValueError):
@@ -60,8 +106,26 @@ def _die() -> pv.PolyData:
     return cube.clean()
 
 
+def _cylinders() -> pv.PolyData:
+    """The closed meshes of the `CYLINDERS` (separate components), world mm at angle 0."""
+    parts = [pv.Cylinder(center=(c.x_mm, (c.y_low_mm + c.y_high_mm) / 2, c.z_mm),
+                         direction=(0.0, 1.0, 0.0), radius=c.radius_mm,
+                         height=c.y_high_mm - c.y_low_mm, resolution=CYLINDER_FACETS,
+                         capping=True).triangulate() for c in CYLINDERS]
+    merged = parts[0].merge(parts[1:])
+    merged.points = np.asarray(merged.points, dtype=np.float64)
+    return merged.clean(tolerance=1e-9)
+
+
+def _torus() -> pv.PolyData:
+    """A clear non-convex ring: ring radius 1, tube radius 0.4, in the x–y plane (facing the
+    camera at angle 0), the geometry the surface end-to-end test writes to a mesh file."""
+    return pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.4).triangulate().clean()
+
+
 def builtin_shape(name: str) -> pv.PolyData:
-    """The unit-scale triangle mesh of a built-in shape (see `BUILTIN_SHAPES`)."""
+    """The triangle mesh of a built-in shape (see `BUILTIN_SHAPES`): unit scale, except the
+    `FIXED_SIZE_SHAPES`, which are in world millimetres."""
     if name == "sphere":
         return pv.Sphere(radius=0.5, theta_resolution=96, phi_resolution=64).triangulate()
     if name == "cylinder":
@@ -71,6 +135,10 @@ def builtin_shape(name: str) -> pv.PolyData:
         return _goblet()
     if name == "die":
         return _die()
+    if name == "cylinders":
+        return _cylinders()
+    if name == "torus":
+        return _torus()
     raise ShapeError(f"unknown shape {name!r}; built-in shapes: {', '.join(BUILTIN_SHAPES)}")
 
 
@@ -98,6 +166,14 @@ def object_mesh(object_spec: str) -> pv.PolyData:
     if object_spec in BUILTIN_SHAPES:
         return builtin_shape(object_spec)
     return read_mesh(object_spec)
+
+
+def mount_object(object_spec: str, size_mm: float) -> pv.PolyData:
+    """The object ``object_spec`` standing on the turntable at angle 0 (world mm): scaled to
+    ``size_mm`` by `place_on_turntable`, except the `FIXED_SIZE_SHAPES` (built in place)."""
+    if object_spec in FIXED_SIZE_SHAPES:
+        return builtin_shape(object_spec)
+    return place_on_turntable(object_mesh(object_spec), size_mm)
 
 
 def place_on_turntable(mesh: pv.PolyData, size_mm: float) -> pv.PolyData:
