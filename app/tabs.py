@@ -19,6 +19,7 @@ class TabSpec:
 TABS: tuple[TabSpec, ...] = (
     TabSpec("calibration", "Scanner calibration", "widgets.calibration.tab:CalibrationTab"),
     TabSpec("spacetime", "Space-time viewer", "widgets.spacetime.tab:SpaceTimeTab"),
+    TabSpec("scan", "Guided scan", "widgets.scan.tab:ScanTab"),
     TabSpec("brrdf", "BRRDF planning", "widgets.brrdf.tab:BrrdfTab"),
     TabSpec("waves", "Wave synthesis", "widgets.waves.tab:WavesTab"),
 )

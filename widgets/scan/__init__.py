@@ -1,0 +1,1 @@
+"""The guided scan tab: from mount to model on screen (issue 13)."""
