@@ -76,6 +76,11 @@ def describe_result(depth: np.ndarray | None, frames: int, params: DetectionPara
     if dark:
         return (f"the sweep is all dark ({frames} frames of zeros): laser off or the camera "
                 "capped? No surface to show")
+    if points == 0 and params.mode == "peak":
+        return (f"no surface found in {frames} frames in peak mode: no stripe brighter than "
+                f"the background by peak_contrast = {params.peak_contrast:g} counts in a "
+                f"segment of n_min = {params.n_min} pixels: lower peak_contrast or n_min, or "
+                "is it a FIRS sweep (the sheet cut off at the surface)? Then use edge mode")
     if points == 0:
         return (f"no surface found in {frames} frames with θ_t = {params.theta_t:g}, θ_u = "
                 f"{params.theta_u:g}, n_min = {params.n_min}: loosen θ_t / θ_u or lower n_min")

@@ -1,14 +1,22 @@
-"""Detection parameters (seed §3.5.2) edited live; ``params_changed`` fires debounced."""
+"""Detection parameters (seed §3.5.2; peak mode) edited live; ``params_changed`` fires debounced.
+
+The mode selector shows the fields of the chosen detector (θ_t, θ_u, θ_α, blur and relit
+edges for edge mode; peak contrast and half width for peak mode) and the fields both read.
+Which parameters a mode switch brings is `devices.workflows.detection_modes.ParamsByMode`'s
+decision: the mode's last values, or its shipped preset the first time.
+"""
 from __future__ import annotations
 
 from PySide6.QtCore import QSettings, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
-                               QSpinBox)
+                               QSpinBox, QWidget)
 
-from processing.spacetime import DetectionError, DetectionParams
-from processing.spacetime.params import SEGMENT_MODES, default_params_path, load_params
+from devices.workflows.detection_modes import ParamsByMode, shipped_preset
+from processing.spacetime import DetectionParams
+from processing.spacetime.params import DETECTION_MODES, SEGMENT_MODES
 
 DEBOUNCE_MS = 350
+MODE_LABELS = {"edge": "edge (sheet cut off)", "peak": "peak (bright stripe)"}
 
 
 class DetectionParamsPanel(QGroupBox):
@@ -16,25 +24,32 @@ class DetectionParamsPanel(QGroupBox):
 
     def __init__(self, parent=None):
         super().__init__("Detection", parent)
-        try:
-            self._base = load_params(default_params_path())
-        except DetectionError:
-            self._base = DetectionParams()
-        b = self._base
-        self.theta_t = self._double(-100000.0, 0.0, b.theta_t, " counts/frame")
-        self.theta_u = self._double(-100000.0, 100000.0, b.theta_u, " counts/px")
-        self.theta_alpha = self._double(0.0, 90.0, b.theta_alpha_deg, " °")
-        self.blur = self._double(0.0, 20.0, b.blur_sigma, " px")
+        self._modes = ParamsByMode(shipped_preset("edge"))
+        self.mode_combo = QComboBox()
+        for mode in DETECTION_MODES:
+            self.mode_combo.addItem(MODE_LABELS.get(mode, mode), mode)
+        self.mode_combo.setToolTip("edge: the space-time gradient detector of the FIRS tank, "
+                                   "where the laser sheet is cut off at the surface; peak: the "
+                                   "time of peak intensity, for a laser stripe the surface "
+                                   "reflects (conventional line scanners)")
+        self.theta_t = self._double(-100000.0, 0.0, " counts/frame")
+        self.theta_u = self._double(-100000.0, 100000.0, " counts/px")
+        self.theta_alpha = self._double(0.0, 90.0, " °")
+        self.blur = self._double(0.0, 20.0, " px")
+        self.peak_contrast = self._double(0.0, 100000.0, " counts")
+        self.peak_contrast.setToolTip("a pixel's peak must exceed its background (the mean of "
+                                      "its frames outside the fit window) by this")
+        self.peak_half_width = QSpinBox()
+        self.peak_half_width.setRange(1, 8)
+        self.peak_half_width.setSuffix(" frames")
+        self.peak_half_width.setToolTip("the sub-frame Gaussian fit uses the frames of the "
+                                        "maximum ± this (1: the three-point fit)")
         self.n_min = QSpinBox()
         self.n_min.setRange(0, 10_000_000)
-        self.n_min.setValue(b.n_min)
         self.median = QCheckBox("3×3×3 median")
-        self.median.setChecked(b.median)
         self.monotonic = QCheckBox("monotonic scanlines (transparent objects)")
-        self.monotonic.setChecked(b.monotonic)
         self.relit = QSpinBox()
         self.relit.setRange(0, 255)
-        self.relit.setValue(b.relit_frames)
         self.relit.setSpecialValueText("off")
         self.relit.setSuffix(" frames")
         self.relit.setToolTip("withdraw an edge when its pixel lights up again for this many "
@@ -42,77 +57,121 @@ class DetectionParamsPanel(QGroupBox):
                               "transparent objects")
         self.edge_trim = QSpinBox()
         self.edge_trim.setRange(0, 16)
-        self.edge_trim.setValue(b.edge_trim)
         self.edge_trim.setSuffix(" px")
         self.edge_trim.setToolTip("remove the outer pixel rings of every segment (silhouettes "
                                   "and occlusion boundaries)")
         self.segment_mode = QComboBox()
         self.segment_mode.addItems(list(SEGMENT_MODES))
-        self.segment_mode.setCurrentText(b.segment_mode)
-        form = QFormLayout(self)
+        self.form = form = QFormLayout(self)
+        form.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
+        form.addRow("Mode:", self.mode_combo)
         form.addRow("θ_t:", self.theta_t)
         form.addRow("θ_u:", self.theta_u)
         form.addRow("θ_α:", self.theta_alpha)
         form.addRow("Blur σ:", self.blur)
+        form.addRow("Peak contrast:", self.peak_contrast)
+        form.addRow("Fit half width:", self.peak_half_width)
         form.addRow("n_min:", self.n_min)
         form.addRow("Small segments:", self.segment_mode)
         form.addRow("Relit edges:", self.relit)
         form.addRow("Edge trim:", self.edge_trim)
         form.addRow(self.median)
         form.addRow(self.monotonic)
+        #: the fields only one mode's detector reads: shown in that mode only
+        self.mode_widgets: dict[str, tuple[QWidget, ...]] = {
+            "edge": (self.theta_t, self.theta_u, self.theta_alpha, self.blur, self.relit),
+            "peak": (self.peak_contrast, self.peak_half_width)}
         self._timer = QTimer(self)
         self._timer.setSingleShot(True)
         self._timer.setInterval(DEBOUNCE_MS)
         self._timer.timeout.connect(lambda: self.params_changed.emit(self.params()))
+        self._show(self._modes.current)
         restart = lambda *_: self._timer.start()      # noqa: E731 (the value is no interval)
-        for spin in (self.theta_t, self.theta_u, self.theta_alpha, self.blur, self.n_min,
-                     self.relit, self.edge_trim):
+        for spin in self._spins():
             spin.valueChanged.connect(restart)
         for box in (self.median, self.monotonic):
             box.toggled.connect(restart)
         self.segment_mode.currentTextChanged.connect(restart)
+        self.mode_combo.currentIndexChanged.connect(self._mode_chosen)
 
     @staticmethod
-    def _double(low: float, high: float, value: float, suffix: str) -> QDoubleSpinBox:
+    def _double(low: float, high: float, suffix: str) -> QDoubleSpinBox:
         spin = QDoubleSpinBox()
         spin.setRange(low, high)
         spin.setDecimals(1)
-        spin.setValue(value)
         spin.setSuffix(suffix)
         spin.setKeyboardTracking(False)
         return spin
 
+    def _spins(self) -> tuple[QWidget, ...]:
+        return (self.theta_t, self.theta_u, self.theta_alpha, self.blur, self.peak_contrast,
+                self.peak_half_width, self.n_min, self.relit, self.edge_trim)
+
+    @property
+    def mode(self) -> str:
+        return self.mode_combo.currentData()
+
     def params(self) -> DetectionParams:
-        return self._base.with_changes(
-            theta_t=self.theta_t.value(), theta_u=self.theta_u.value(),
+        """The parameters shown (the mode's others — laser direction, max jump — as loaded)."""
+        return self._fields_as(self.mode)
+
+    def set_mode(self, mode: str) -> None:
+        """Switch to ``mode`` as the selector does (its parameters shown, detection re-run)."""
+        self.mode_combo.setCurrentIndex(self.mode_combo.findData(mode))
+
+    def _mode_chosen(self, _index: int) -> None:
+        left = self._fields_as(self._modes.mode)        # the fields still show the mode left
+        self._show(self._modes.switch(self.mode, left))
+        self._timer.start()
+
+    def _fields_as(self, mode: str) -> DetectionParams:
+        return self._modes.current.with_changes(
+            mode=mode, theta_t=self.theta_t.value(), theta_u=self.theta_u.value(),
             theta_alpha_deg=self.theta_alpha.value(), blur_sigma=self.blur.value(),
             n_min=self.n_min.value(), median=self.median.isChecked(),
             monotonic=self.monotonic.isChecked(), segment_mode=self.segment_mode.currentText(),
-            relit_frames=self.relit.value(), edge_trim=self.edge_trim.value())
+            relit_frames=self.relit.value(), edge_trim=self.edge_trim.value(),
+            peak_contrast=self.peak_contrast.value(),
+            peak_half_width=self.peak_half_width.value())
+
+    def _show(self, params: DetectionParams) -> None:
+        """Show ``params`` (signals blocked: one debounced change, not one per field)."""
+        widgets = (*self._spins(), self.median, self.monotonic, self.segment_mode,
+                   self.mode_combo)
+        for widget in widgets:
+            widget.blockSignals(True)
+        try:
+            self.mode_combo.setCurrentIndex(self.mode_combo.findData(params.mode))
+            self.theta_t.setValue(params.theta_t)
+            self.theta_u.setValue(params.theta_u)
+            self.theta_alpha.setValue(params.theta_alpha_deg)
+            self.blur.setValue(params.blur_sigma)
+            self.peak_contrast.setValue(params.peak_contrast)
+            self.peak_half_width.setValue(params.peak_half_width)
+            self.n_min.setValue(params.n_min)
+            self.relit.setValue(params.relit_frames)
+            self.edge_trim.setValue(params.edge_trim)
+            self.median.setChecked(params.median)
+            self.monotonic.setChecked(params.monotonic)
+            self.segment_mode.setCurrentText(params.segment_mode)
+        finally:
+            for widget in widgets:
+                widget.blockSignals(False)
+        for mode, shown in self.mode_widgets.items():
+            for widget in shown:
+                self.form.setRowVisible(widget, mode == params.mode)
 
     def save_settings(self, settings: QSettings) -> None:
-        for key, value in self.params().to_dict().items():
-            if key != "laser_direction":
-                settings.setValue(f"detection/{key}", value)
+        self._modes.current = self.params()
+        for key, value in self._modes.to_settings().items():
+            settings.setValue(f"detection/{key}", value)
 
     def restore_settings(self, settings: QSettings) -> None:
-        def number(key, default):
-            return float(settings.value(f"detection/{key}", default))
-
-        def flag(key, default):
-            return str(settings.value(f"detection/{key}", default)).lower() in ("true", "1")
-
-        b = self._base
-        self.theta_t.setValue(number("theta_t", b.theta_t))
-        self.theta_u.setValue(number("theta_u", b.theta_u))
-        self.theta_alpha.setValue(number("theta_alpha_deg", b.theta_alpha_deg))
-        self.blur.setValue(number("blur_sigma", b.blur_sigma))
-        self.n_min.setValue(int(number("n_min", b.n_min)))
-        self.relit.setValue(int(number("relit_frames", b.relit_frames)))
-        self.edge_trim.setValue(int(number("edge_trim", b.edge_trim)))
-        self.median.setChecked(flag("median", b.median))
-        self.monotonic.setChecked(flag("monotonic", b.monotonic))
-        mode = settings.value("detection/segment_mode", b.segment_mode)
-        if mode in SEGMENT_MODES:
-            self.segment_mode.setCurrentText(mode)
+        settings.beginGroup("detection")
+        try:
+            values = {key: settings.value(key) for key in settings.allKeys()}
+        finally:
+            settings.endGroup()
+        self._modes = ParamsByMode.from_settings(values)
+        self._show(self._modes.current)
         self._timer.stop()
