@@ -160,4 +160,4 @@ class CalibrationPage(QWidget):
     def show_check(self, text: str, usable: bool) -> None:
         colour = "#1a7f37" if usable else "#b42318"
         self.check_label.setText(f"<span style='color:{colour}'>{'✓' if usable else '✗'} "
-                                 f"{html.escape(text)}</span>")
+                                 f"{html.escape(text, quote=False)}</span>")
