@@ -60,6 +60,11 @@ def calibration_mismatch(calibration, *, resolution: tuple[int, int] | None = No
     """Why ``calibration`` does not fit frames of ``resolution`` (width, height) recorded with
     ``sheet_count`` sheets per sweep in scan ``mode`` ("surface"/"volume"), or ``None`` when it
     fits (unknown values are not checked)."""
+    calibrated_mode = calibration_mode(calibration)
+    if mode is not None and mode != calibrated_mode:
+        return (f"{calibration_name} is a {calibrated_mode}-mode calibration but {data_name} "
+                f"are a {mode}-mode scan (another projector and liquid): calibrate in "
+                f"{mode} mode (`ltstudio simulate calibration --mode {mode}` on the virtual rig)")
     if resolution is not None and tuple(calibration.resolution) != tuple(resolution):
         cw, ch = calibration.resolution
         return (f"{calibration_name} is for a {cw}×{ch} camera but {data_name} are "
@@ -69,11 +74,6 @@ def calibration_mismatch(calibration, *, resolution: tuple[int, int] | None = No
         return (f"{calibration_name}'s sheet index t runs over a {calibrated}-sheet sweep but "
                 f"{data_name} were scanned with {sheet_count} sheets per sweep; scan with the "
                 "calibration's sheet count")
-    calibrated_mode = calibration_mode(calibration)
-    if mode is not None and mode != calibrated_mode:
-        return (f"{calibration_name} is a {calibrated_mode}-mode calibration but {data_name} "
-                f"are a {mode}-mode scan (another projector and liquid): calibrate in "
-                f"{mode} mode (`ltstudio simulate calibration --mode {mode}` on the virtual rig)")
     return None
 
 
