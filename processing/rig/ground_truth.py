@@ -14,9 +14,9 @@ import numpy as np
 
 from processing.io.atomic import atomic_path
 from processing.optics.refraction import cross_wall
-from processing.rig.description import RigGeometry
+from processing.rig.description import RigGeometry, emission_index_ratio
 from processing.rig.scene import SceneSetup, inclusion_spheres
-from processing.rig.shapes import turntable_rotation
+from processing.rig.shapes import CYLINDERS, turntable_rotation
 
 GROUND_TRUTH_MESH = "ground_truth.ply"
 
@@ -47,6 +47,12 @@ def ground_truth_attributes(setup: SceneSetup, width: int, height: int, *,
                           "front_points_mm": setup.target.feature_points("front").tolist(),
                           "back_points_mm": setup.target.feature_points("back").tolist(),
                           "frame": "target frame = world at turntable angle 0"}
+    if setup.object == "cylinders" and setup.target is None:     # analytic, world at α = 0
+        data["cylinders"] = [c.to_json() for c in CYLINDERS]
+    if setup.mode == "volume":
+        data["index_mismatch"] = {"enabled": setup.index_mismatch,
+                                  "delta_n": emission_index_ratio(setup.rig)
+                                  if setup.index_mismatch else 0.0}
     if "needles" in setup.artifacts and setup.target is None:
         centres, radii = inclusion_spheres(setup)
         data["inclusions"] = {"centres_mm": centres.tolist(), "radii_mm": radii.tolist()}

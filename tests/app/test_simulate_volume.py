@@ -32,6 +32,9 @@ def test_a_volume_scan_session_carries_inclusions_and_the_mismatch(tmp_path, cap
     truth = attributes["ground_truth"]
     assert truth["setup"]["inclusions"] == 3 and truth["setup"]["index_mismatch"] is True
     assert len(truth["inclusions"]["centres_mm"]) == 3
+    assert [c["position"] for c in truth["cylinders"]] == ["near", "middle", "far"]
+    assert truth["cylinders"][0]["radius_mm"] == 5.0
+    assert truth["index_mismatch"]["enabled"] and truth["index_mismatch"]["delta_n"] > 0
     assert session_mode(attributes) == "volume"
 
 
