@@ -367,7 +367,8 @@ class ScanWorkflow(WorkflowModel):
             reader, info = found
             self.session = reader.path
             self.result = None
-            changes = {"mode": info["mode"], "orientations_deg": tuple(info["orientations_deg"])}
+            changes = {"mode": info["mode"] or self.settings.mode,   # unsaid: as chosen
+                       "orientations_deg": tuple(info["orientations_deg"])}
             if isinstance(info["sheets"], int):
                 changes["sheets"] = info["sheets"]
             self.settings = replace(self.settings, **changes)

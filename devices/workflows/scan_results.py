@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
+from processing.calibration.compatibility import (calibration_mismatch, session_mode,
+                                                  session_sheet_count)
 from processing.io.session import SessionError, SessionReader
 
 MODES = ("surface", "volume")
@@ -61,14 +62,14 @@ def scan_calibration_problem(calibration, *, resolution: tuple[int, int] | None,
     return problem
 
 
-def session_scan_mode(reader: SessionReader) -> str:
-    """The mode a scan session was recorded in (its stored scene; default surface)."""
+def session_scan_mode(reader: SessionReader) -> str | None:
+    """The mode a scan session was recorded in (stored profile, ground truth or scene), or
+    None when it does not say (e.g. a session imported from another bench)."""
+    mode = session_mode(reader.attributes)
     scene = reader.plan.get("scene")
-    mode = scene.get("mode") if isinstance(scene, dict) else None
-    camera = reader.profile.get("camera") if isinstance(reader.profile, dict) else None
-    if mode is None and isinstance(camera, dict):
-        mode = camera.get("mode")
-    return mode if mode in MODES else "surface"
+    if mode is None and isinstance(scene, dict):
+        mode = scene.get("mode")
+    return mode if mode in MODES else None
 
 
 def session_problem(reader: SessionReader, calibration, mode: str,
@@ -220,18 +221,19 @@ def export_result(result: ScanResult, path: str | Path) -> Path:
                         f"({', '.join(MESH_SUFFIXES)})")
     from processing.volume import formats
 
+    volume = result.volume
+    grid = (volume.occupancy, volume.origin_mm, volume.voxel_mm)
     if name.endswith(".ome.zarr"):
-        formats.write_ome_zarr(path, result.volume)
-    elif name.endswith(".vti"):
-        formats.write_vti(path, result.volume)
-    else:
-        formats.write_tiff_stack(path, result.volume)
-    return path
+        return formats.write_ome_zarr(path, *grid, name=Path(result.session).name)
+    if name.endswith(".vti"):
+        return formats.write_vti(path, *grid)
+    return formats.write_tiff_stack(path, *grid)
 
 
 def check_session(path: str | Path) -> tuple[SessionReader, dict[str, Any]]:
     """Open a scan session to reconstruct or resume: the reader and what the scan was
-    (``sheets``, ``orientations_deg``, ``mode``, ``complete``, ``steps``).
+    (``sheets``, ``orientations_deg``, ``mode`` — None when the session does not say —,
+    ``complete``, ``steps``).
 
     Raises
     ------

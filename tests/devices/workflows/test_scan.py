@@ -223,3 +223,84 @@ def test_orientations_and_settings_are_checked():
     assert parse_orientations("0, 90; 180") == (0.0, 90.0, 180.0)
     with pytest.raises(ScanError, match="not a list of angles"):
         parse_orientations("north")
+
+
+# --- volume scans -----------------------------------------------------------------------------
+
+VOLUME_SHAPE = (160, 120, 32)        # width, height, sheets
+
+
+def write_volume_scan(folder):
+    """A volume sweep of a 3 mm sphere through `processing.volume.synthetic`'s calibration
+    (a session of the sweep plan, as another bench would record it) and that calibration."""
+    from processing.calibration.calibration_file import save_calibration
+    from processing.io.session import SessionWriter
+    from processing.volume.synthetic import render_sweep, sphere, synthetic_volume_calibration
+
+    width, height, sheets = VOLUME_SHAPE
+    calibration = synthetic_volume_calibration(width, height, sheets, tilt=0.01)
+    calib = save_calibration(folder / "volume-calib.npz", calibration)
+    frames = render_sweep(calibration, sphere((0, 0, 0), 3.0), sheets=sheets, noise=10.0)
+    session = folder / "volume-scan"
+    writer = SessionWriter.create(session, profile={}, plan={"name": "sweep", "params": {}},
+                                  capacity=len(frames))
+    for t, frame in enumerate(frames):
+        writer.append_frame(frame, step_index=t, metadata={"sheet": t, "laser_on": True})
+    writer.finish(len(frames))
+    writer.close()
+    return session, calib
+
+
+def test_a_volume_scan_reconstructs_as_reconstruct_volume_and_exports(tmp_path, capsys):
+    import json
+
+    from processing.volume.formats import read_ome_zarr
+
+    session, calib = write_volume_scan(tmp_path)
+    rig = Rig(tmp_path, calib)
+    model = rig.model
+    try:
+        assert model.update_settings(mode="volume", orientations_deg=(0.0,), voxel_mm=0.1)
+        model.open_scan(session)
+        rig.wait(lambda: model.state is ScanState.RESULT or any(e for _t, e in rig.messages))
+        assert model.state is ScanState.RESULT, rig.messages
+        result = model.result
+        capsys.readouterr()
+        assert main(["reconstruct", "volume", str(session), "--calibration", str(calib),
+                     "--out", str(tmp_path / "cli.ome.zarr"), "--voxel-mm", "0.1",
+                     "--json"]) == 0
+        cli = json.loads(capsys.readouterr().out)
+        assert list(result.volume.occupancy.shape) == cli["shape"]
+        assert result.volume.object_voxels == cli["object_voxels"]
+        assert len(result.faces) == cli["mesh_triangles"]
+        expected = 4 / 3 * np.pi * 3.0 ** 3 / 0.1 ** 3
+        assert result.volume.object_voxels == pytest.approx(expected, rel=0.06)
+        # written beside the session: the OME-Zarr volume and the isosurface
+        zarr_path, mesh_path = result.written
+        volume, origin, voxel = read_ome_zarr(zarr_path)
+        np.testing.assert_array_equal(volume, result.volume.occupancy)
+        assert voxel == 0.1 and read_mesh_file(mesh_path).n_cells == len(result.faces)
+        for name in ("again.vti", "again.tif"):
+            model.export(tmp_path / name)
+            rig.jobs.wait_idle(TIMEOUT_S)
+            assert rig.messages[-1] == (f"exported {tmp_path / name}", False)
+    finally:
+        rig.close()
+
+
+def test_a_surface_calibration_is_refused_for_a_volume_scan(tmp_path):
+    session, _calib = write_volume_scan(tmp_path)
+    surface = write_orthographic_calibration(tmp_path / "surface.npz", *VOLUME_SHAPE[:2])
+    rig = Rig(tmp_path, surface)
+    model = rig.model
+    try:
+        assert model.update_settings(mode="volume", orientations_deg=(0.0,))
+        model.open_scan(session)
+        rig.wait(lambda: model.state is not ScanState.RECONSTRUCTING and rig.messages
+                 and rig.messages[-1][1])
+        text = rig.messages[-1][0]
+        assert text.startswith("reconstruction of volume-scan failed: ") and "surface" in text
+        assert model.result is None
+        assert not list(tmp_path.glob("volume-scan.volume*"))
+    finally:
+        rig.close()
