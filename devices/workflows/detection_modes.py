@@ -8,7 +8,8 @@ set: switching the mode remembers what the user set in the mode left and brings 
 mode's parameters as last set, or its shipped preset (`default_params_path`) the first time.
 
 `ParamsByMode` is that decision, Qt-free; `widgets.spacetime.params_panel` shows the current
-set and saves `to_settings()` with the tab's settings.
+set, saves `to_settings()` with the tab's settings and loads parameter files (in the file's
+mode, `use`).
 """
 from __future__ import annotations
 
@@ -72,6 +73,15 @@ class ParamsByMode:
         self._remembered[left.mode] = left
         self.current = self._remembered.pop(mode, None) or self._preset(mode)
         return self.current
+
+    def use(self, params: DetectionParams, edited: DetectionParams | None = None) -> None:
+        """Use ``params`` (a loaded file's, in its own mode) from now on; ``edited`` (default:
+        `current`) is remembered when the mode changes, as a switch would."""
+        left = edited if edited is not None else self.current
+        if left.mode != params.mode:
+            self._remembered[left.mode] = left
+        self._remembered.pop(params.mode, None)
+        self.current = params
 
     # settings ----------------------------------------------------------------------------------
     def to_settings(self) -> dict[str, Any]:

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+from processing.io.atomic import atomic_write_text
 from processing.io.files import read_toml_file
 
 SEGMENT_MODES = ("discard", "fill")
@@ -178,6 +179,17 @@ def load_params(path: str | Path) -> DetectionParams:
     path = Path(path)
     mapping = read_toml_file(path, "detection parameter file", DetectionError)
     return params_from_mapping(mapping, str(path))
+
+
+def save_params(params: DetectionParams, path: str | Path) -> Path:
+    """Write ``params`` to ``path`` as a whole ``[detection]`` table (mode included), atomically;
+    `load_params` and ``--params`` read it back equal. Raises `WriteError` naming the file."""
+    import tomli_w
+
+    text = ("# Detection parameters of Light Transport Studio (seed §3.5.2; peak mode after "
+            "Curless & Levoy 1995).\n# Intensities in camera counts, t in frames; see "
+            "resources/presets/detection/.\n" + tomli_w.dumps({"detection": params.to_dict()}))
+    return atomic_write_text(path, text)
 
 
 def default_params_path(mode: str = "edge") -> Path:

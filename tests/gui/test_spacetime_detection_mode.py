@@ -1,5 +1,6 @@
 """The viewer's detection mode selector: peak mode on an imported stripe session finds the
-stripe, a failed peak detection says why in its own terms, and the mode is restored."""
+stripe, a failed peak detection says why in its own terms, the mode is restored and carried
+by parameter files."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,6 +10,8 @@ import tifffile
 from devices.workflows.detection_modes import shipped_preset
 from devices.workflows.spacetime import SpaceTimeState
 from processing.io.image_import import import_images
+from processing.spacetime import DetectionParams
+from processing.spacetime.params import load_params, save_params
 from tests.processing.spacetime.test_peak import stripe_stack, true_peak_times
 
 
@@ -98,3 +101,40 @@ def test_the_mode_and_both_modes_values_are_restored(qtbot, make_studio, last_mo
     assert panel.median.isChecked()
     panel.set_mode("edge")
     assert panel.theta_t.value() == -70.0 and panel.params().mode == "edge"
+
+
+def test_parameter_files_carry_the_mode(qtbot, make_studio, tmp_path):
+    tab = viewer(make_studio)
+    panel = tab.params_panel
+    panel.set_mode("peak")
+    panel.peak_contrast.setValue(42.5)
+    assert panel.save_file(tmp_path / "mine.toml")
+    assert load_params(tmp_path / "mine.toml") == panel.params()     # what --params reads
+    assert load_params(tmp_path / "mine.toml").mode == "peak"
+    panel.set_mode("edge")
+    panel.theta_t.setValue(-66.0)
+    # an edge file loaded while in peak mode switches to edge; peak's values are remembered
+    panel.set_mode("peak")
+    save_params(DetectionParams(theta_t=-90.0, blur_sigma=25.0, n_min=7), tmp_path / "e.toml")
+    assert panel.load_file(tmp_path / "e.toml")
+    assert panel.mode == "edge" and panel.theta_t.value() == -90.0 and panel.n_min.value() == 7
+    assert panel.form.isRowVisible(panel.theta_t)
+    assert "blur_sigma 25.0 → 20.0" in panel.file_label.text()       # the field's maximum
+    qtbot.waitUntil(lambda: tab.model.params.mode == "edge"
+                    and tab.model.params.theta_t == -90.0, timeout=5000)
+    panel.set_mode("peak")
+    assert panel.peak_contrast.value() == 42.5
+    # a bad file: refused with the file's name and why, the fields stay, the error is told
+    (tmp_path / "bad.toml").write_text('[detection]\nmode = "laser"\n')
+    before = panel.params()
+    assert not panel.load_file(tmp_path / "bad.toml")
+    text = panel.file_label.text()
+    assert text.startswith("parameters not loaded: ") and str(tmp_path / "bad.toml") in text
+    assert "mode" in text and panel.params() == before
+    assert [n.message for n in tab.context.notifier.history if n.level == "error"] == [text]
+    # an unwritable target: refused, nothing written
+    (tmp_path / "file").write_text("")
+    assert not panel.save_file(tmp_path / "file" / "p.toml")
+    assert panel.file_label.text().startswith("parameters not saved: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "e.toml", "file",
+                                                          "mine.toml"]

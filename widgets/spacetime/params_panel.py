@@ -7,13 +7,18 @@ decision: the mode's last values, or its shipped preset the first time.
 """
 from __future__ import annotations
 
-from PySide6.QtCore import QSettings, QTimer, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
+from pathlib import Path
+
+from PySide6.QtCore import QSettings, Qt, QTimer, Signal
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout,
+                               QGroupBox, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
                                QSpinBox, QWidget)
 
 from devices.workflows.detection_modes import ParamsByMode, shipped_preset
-from processing.spacetime import DetectionParams
-from processing.spacetime.params import DETECTION_MODES, SEGMENT_MODES
+from processing.io.atomic import WriteError
+from processing.spacetime import DetectionError, DetectionParams
+from processing.spacetime.params import (DETECTION_MODES, SEGMENT_MODES, default_params_path,
+                                         load_params, save_params)
 
 DEBOUNCE_MS = 350
 MODE_LABELS = {"edge": "edge (sheet cut off)", "peak": "peak (bright stripe)"}
@@ -21,6 +26,7 @@ MODE_LABELS = {"edge": "edge (sheet cut off)", "peak": "peak (bright stripe)"}
 
 class DetectionParamsPanel(QGroupBox):
     params_changed = Signal(object)          # DetectionParams, after DEBOUNCE_MS of quiet
+    file_message = Signal(str, bool)         # (what loading/saving a file did, is_error)
 
     def __init__(self, parent=None):
         super().__init__("Detection", parent)
@@ -62,6 +68,20 @@ class DetectionParamsPanel(QGroupBox):
                                   "and occlusion boundaries)")
         self.segment_mode = QComboBox()
         self.segment_mode.addItems(list(SEGMENT_MODES))
+        self.load_button = QPushButton("Load…")
+        self.load_button.setToolTip("parameters from a TOML file (its mode included), as "
+                                    "ltstudio detect/reconstruct --params read it")
+        self.save_button = QPushButton("Save…")
+        self.save_button.setToolTip("the parameters shown, mode included, as a TOML file for "
+                                    "--params")
+        self.file_label = QLabel("")
+        self.file_label.setWordWrap(True)
+        self.file_label.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        # a long path is one unbreakable word: it must not widen the controls column
+        self.file_label.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+        files = QHBoxLayout()
+        files.addWidget(self.load_button)
+        files.addWidget(self.save_button)
         self.form = form = QFormLayout(self)
         form.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
         form.addRow("Mode:", self.mode_combo)
@@ -77,6 +97,9 @@ class DetectionParamsPanel(QGroupBox):
         form.addRow("Edge trim:", self.edge_trim)
         form.addRow(self.median)
         form.addRow(self.monotonic)
+        form.addRow("Parameters:", files)
+        form.addRow(self.file_label)
+        form.setRowVisible(self.file_label, False)          # until a file was loaded or saved
         #: the fields only one mode's detector reads: shown in that mode only
         self.mode_widgets: dict[str, tuple[QWidget, ...]] = {
             "edge": (self.theta_t, self.theta_u, self.theta_alpha, self.blur, self.relit),
@@ -93,6 +116,8 @@ class DetectionParamsPanel(QGroupBox):
             box.toggled.connect(restart)
         self.segment_mode.currentTextChanged.connect(restart)
         self.mode_combo.currentIndexChanged.connect(self._mode_chosen)
+        self.load_button.clicked.connect(lambda: self.load_file(self._ask_path(save=False)))
+        self.save_button.clicked.connect(lambda: self.save_file(self._ask_path(save=True)))
 
     @staticmethod
     def _double(low: float, high: float, suffix: str) -> QDoubleSpinBox:
@@ -161,6 +186,57 @@ class DetectionParamsPanel(QGroupBox):
             for widget in shown:
                 self.form.setRowVisible(widget, mode == params.mode)
 
+    # files ---------------------------------------------------------------------------------------
+    def _ask_path(self, *, save: bool) -> str:
+        folder = str(default_params_path().parent)
+        if save:
+            path, _ = QFileDialog.getSaveFileName(self, "Save detection parameters", folder,
+                                                  "TOML files (*.toml)")
+        else:
+            path, _ = QFileDialog.getOpenFileName(self, "Load detection parameters", folder,
+                                                  "TOML files (*.toml);;All files (*)")
+        return path
+
+    def load_file(self, path) -> bool:
+        """Show the parameters of the file ``path`` in its mode (detection re-runs); a bad file
+        is refused with the reason and the fields stay. False when nothing was loaded."""
+        if not path:
+            return False
+        try:
+            params = load_params(path)
+        except DetectionError as exc:
+            self._tell(f"parameters not loaded: {exc}", True)
+            return False
+        self._modes.use(params, self._fields_as(self._modes.mode))
+        self._show(params)
+        self._timer.start()
+        shown, loaded = self.params().to_dict(), params.to_dict()
+        changed = [f"{key} {loaded[key]!r} → {shown[key]!r}" for key in loaded
+                   if shown[key] != loaded[key]]
+        note = f"; beyond the fields' range or precision: {', '.join(changed)}" if changed else ""
+        self._tell(f"loaded {Path(path).name} ({params.mode} mode){note}", False)
+        return True
+
+    def save_file(self, path) -> bool:
+        """Write the parameters shown, mode included, to ``path`` (atomically)."""
+        if not path:
+            return False
+        params = self.params()
+        try:
+            saved = save_params(params, path)
+        except WriteError as exc:
+            self._tell(f"parameters not saved: {exc}", True)
+            return False
+        self._tell(f"saved {saved.name} ({params.mode} mode)", False)
+        return True
+
+    def _tell(self, text: str, is_error: bool) -> None:
+        self.file_label.setText(text)
+        self.file_label.setToolTip(text)
+        self.form.setRowVisible(self.file_label, True)
+        self.file_message.emit(text, is_error)
+
+    # settings --------------------------------------------------------------------------------
     def save_settings(self, settings: QSettings) -> None:
         self._modes.current = self.params()
         for key, value in self._modes.to_settings().items():

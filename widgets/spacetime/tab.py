@@ -120,6 +120,7 @@ class SpaceTimeTab(WorkflowTab):
             lambda: self.choose_calibration(session.ask_calibration()))
         obj.mount_button.clicked.connect(self.mount_object)
         self.params_panel.params_changed.connect(model.set_params)
+        self.params_panel.file_message.connect(self._show_file_message)
         self.t_slider.valueChanged.connect(self._t_moved)
         self.views.cursor_moved.connect(lambda *_: self.refresh(force=True))
         self.pages.currentChanged.connect(self._page_changed)
@@ -217,6 +218,10 @@ class SpaceTimeTab(WorkflowTab):
         self.session_box.calibration_label.setText(text)
         self.points_page.set_message("" if usable else text)
         self._update_points()
+
+    def _show_file_message(self, text: str, is_error: bool) -> None:
+        if is_error:                          # the panel shows it; errors also go to the notifications
+            self.context.notifier.error(text, source=self.title)
 
     def _show_object_status(self, text: str, is_error: bool) -> None:
         self.object_box.object_status.setText(text)

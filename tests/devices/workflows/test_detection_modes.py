@@ -5,6 +5,7 @@ from __future__ import annotations
 import tomllib
 
 import numpy as np
+import pytest
 
 from devices.workflows.detection_modes import ParamsByMode, shipped_preset
 from devices.workflows.spacetime import describe_result
@@ -104,3 +105,29 @@ def test_older_or_hand_edited_settings_keep_the_presets_where_unusable():
                                        "peak_contrast": "-1", "remembered/edge/theta_t": "-61"})
     assert peak.current == shipped_preset("peak")
     assert peak.switch("edge").theta_t == -61.0
+
+
+def test_a_loaded_file_is_used_in_its_own_mode_and_the_mode_left_is_remembered():
+    modes = ParamsByMode(shipped_preset("edge"))
+    edited = modes.current.with_changes(theta_t=-75.0)
+    loaded = DetectionParams(mode="peak", peak_contrast=80.0)
+    modes.use(loaded, edited)
+    assert modes.current == loaded and modes.remembered("edge") == edited
+    assert modes.switch("edge") == edited
+    modes.use(edited.with_changes(theta_t=-12.0))        # same mode: nothing remembered
+    assert modes.remembered("edge") is None and modes.current.theta_t == -12.0
+    assert modes.switch("peak") == loaded
+
+
+def test_saved_parameters_read_back_equal_and_a_failed_write_leaves_nothing(tmp_path):
+    from processing.io.atomic import WriteError
+    from processing.spacetime.params import load_params, save_params
+
+    params = shipped_preset("peak").with_changes(peak_contrast=12.25, laser_direction=(0.6, 0.8))
+    assert save_params(params, tmp_path / "p.toml") == tmp_path / "p.toml"
+    assert load_params(tmp_path / "p.toml") == params
+    assert tomllib.loads((tmp_path / "p.toml").read_text())["detection"]["mode"] == "peak"
+    (tmp_path / "f").write_text("")
+    with pytest.raises(WriteError, match="p.toml"):
+        save_params(params, tmp_path / "f" / "p.toml")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f", "p.toml"]
