@@ -43,7 +43,8 @@ from devices.workflows.jobs import Jobs
 from devices.workflows.plan_run import (LatestFrame, PlanRun, activity_text, device_activity,
                                         submit_plan_run)
 from devices.workflows.studio import CurrentCalibration, StudioState
-from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
+from processing.calibration.compatibility import (calibration_mismatch, session_mode,
+                                                  session_sheet_count)
 from processing.io.session import FrameError, SessionError
 from processing.mesh.depth_points import triangulate_depth
 from processing.mesh.session_sweep import LoadedSweep, Sweep, SweepError, load_sweep
@@ -77,10 +78,12 @@ def describe_result(depth: np.ndarray | None, frames: int, params: DetectionPara
         return (f"the sweep is all dark ({frames} frames of zeros): laser off or the camera "
                 "capped? No surface to show")
     if points == 0 and params.mode == "peak":
+        size = (f" in segments of at least n_min = {params.n_min} pixels"
+                if params.n_min > 1 else "")
         return (f"no surface found in {frames} frames in peak mode: no stripe brighter than "
-                f"the background by peak_contrast = {params.peak_contrast:g} counts in a "
-                f"segment of n_min = {params.n_min} pixels: lower peak_contrast or n_min, or "
-                "is it a FIRS sweep (the sheet cut off at the surface)? Then use edge mode")
+                f"the background by peak_contrast = {params.peak_contrast:g} counts{size}: "
+                f"lower peak_contrast{' or n_min' if size else ''}, or is it a FIRS sweep (the "
+                "sheet cut off at the surface)? Then use edge mode")
     if points == 0:
         return (f"no surface found in {frames} frames with θ_t = {params.theta_t:g}, θ_u = "
                 f"{params.theta_u:g}, n_min = {params.n_min}: loosen θ_t / θ_u or lower n_min")
@@ -238,7 +241,8 @@ class SpaceTimeWorkflow:
         capacity = acquisition.summary.captures
         sheet_count = session_sheet_count({"profile": acquisition.profile})
         self.sweep = Sweep(acquisition.path, 0, (float(np.degrees(angle_rad)),), angle_rad,
-                           np.arange(capacity, dtype=float), sheet_count)
+                           np.arange(capacity, dtype=float), sheet_count,
+                           session_mode({"profile": acquisition.profile}))
         params, calibration = self.params, self.studio.calibration
 
         def on_frame(index: int, frame) -> None:     # the run's thread: every frame, in order
@@ -465,6 +469,7 @@ class SpaceTimeWorkflow:
         height, width = stack.shape
         return calibration_mismatch(current.calibration, resolution=(width, height),
                                     sheet_count=sweep.sheet_count if sweep else None,
+                                    mode=sweep.mode if sweep else None,
                                     calibration_name=f"the calibration {current.name}")
 
     def calibration_usable(self) -> bool:

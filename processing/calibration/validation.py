@@ -174,7 +174,8 @@ def validate_scan_session(session, calibration, *, true_radius_mm: float | None 
     CalibrationError
         Unreadable session, resolution mismatch, no surface found, no true radius.
     """
-    from processing.calibration.compatibility import calibration_mismatch, session_sheet_count
+    from processing.calibration.compatibility import (calibration_mismatch, session_mode,
+                                                      session_sheet_count)
     from processing.io.session import FrameError, SessionError, open_session
 
     try:
@@ -186,6 +187,7 @@ def validate_scan_session(session, calibration, *, true_radius_mm: float | None 
     height, width = reader.frame_shape[:2]
     problem = calibration_mismatch(calibration, resolution=(width, height),
                                    sheet_count=session_sheet_count(reader.attributes),
+                                   mode=session_mode(reader.attributes),
                                    data_name=f"the frames of {session}")
     if problem:
         raise CalibrationError(problem)

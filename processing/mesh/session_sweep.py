@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from processing.calibration.compatibility import session_sheet_count
+from processing.calibration.compatibility import session_mode, session_sheet_count
 from processing.io.session import SessionError, SessionReader, open_session
 from processing.mesh.surface import session_orientations
 from processing.spacetime import DetectionError, DetectionParams
@@ -36,7 +36,8 @@ class Sweep:
     """Where a stack's frames come from: the session, the orientation and each frame's sheet.
 
     ``sheet_count`` is the projector's sheets per full sweep (from the session's profile; None
-    when the session does not say), which a calibration's sheet index t refers to.
+    when the session does not say), which a calibration's sheet index t refers to; ``mode``
+    the scan mode ("surface"/"volume") the session says it was recorded in, or None.
     """
 
     session: Path
@@ -45,6 +46,7 @@ class Sweep:
     angle_rad: float
     sheets: np.ndarray                      # sheet index of each stack frame
     sheet_count: int | None = None
+    mode: str | None = None
 
 
 @dataclass
@@ -130,5 +132,5 @@ def load_sweep(session: str | Path | SessionReader, orientation: int,
     sweep = Sweep(Path(folder), orientation,
                   tuple(float(np.degrees(o.angle_rad)) for o in orientations),
                   chosen.angle_rad, chosen.sheets.astype(float),
-                  session_sheet_count(reader.attributes))
+                  session_sheet_count(reader.attributes), session_mode(reader.attributes))
     return LoadedSweep(sweep, stack)

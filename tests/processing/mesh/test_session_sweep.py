@@ -110,3 +110,31 @@ def test_triangulation_refuses_a_calibration_of_another_sweep_length():
     np.testing.assert_allclose(points, [[4.0, 3.0, 2.0 * 5.5 + 1.0]])       # z = 2 t + 1
     with pytest.raises(CalibrationMismatch, match="20-sheet sweep .* 40 sheets"):
         triangulate_depth(calibration, depth, np.arange(FRAMES) * 1.0, 0.0, sheet_count=40)
+
+
+@pytest.mark.parametrize("recorded_mode", ["volume", None])
+def test_the_sweep_carries_the_sessions_scan_mode_and_a_surface_calibration_refuses_a_volume_scan(
+        tmp_path, sweeps, recorded_mode):
+    from processing.calibration.calibration_file import load_calibration
+    from processing.calibration.compatibility import calibration_mismatch
+    from tests.calibrations import write_orthographic_calibration
+
+    camera = {"mode": recorded_mode} if recorded_mode else {}
+    writer = SessionWriter.create(tmp_path / "s", profile={"camera": camera},
+                                  plan={"name": "sweep", "params": {}}, capacity=FRAMES)
+    for sheet in range(FRAMES):
+        writer.append_frame(sweeps[0][sheet], step_index=sheet, metadata={"sheet": sheet})
+    writer.finish(FRAMES)
+    writer.close()
+    loaded = load_sweep(tmp_path / "s", 0, None)
+    loaded.stack.close()
+    assert loaded.sweep.mode == recorded_mode
+    calibration = load_calibration(write_orthographic_calibration(
+        tmp_path / "c.npz", SHAPE[1], SHAPE[0]))           # no mode key: a surface calibration
+    problem = calibration_mismatch(calibration, resolution=(SHAPE[1], SHAPE[0]),
+                                   mode=loaded.sweep.mode)
+    if recorded_mode == "volume":
+        assert problem is not None and "surface-mode calibration" in problem \
+            and "volume-mode scan" in problem
+    else:
+        assert problem is None         # the session does not say: nothing to refuse
