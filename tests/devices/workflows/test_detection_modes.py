@@ -35,8 +35,11 @@ def test_a_failed_peak_detection_is_explained_by_peak_contrast_not_the_edge_thre
     text = describe_result(depth, T, params, dark=False)
     assert text.startswith(f"no surface found in {T} frames in peak mode")
     assert "no stripe brighter than the background by peak_contrast = 3000 counts" in text
-    assert "lower peak_contrast" in text and "edge mode" in text
-    assert "θ_t" not in text and "θ_u" not in text
+    assert "3000 counts: lower peak_contrast, or is it a FIRS sweep" in text   # n_min = 0
+    assert text.endswith("Then use edge mode") and "θ_t" not in text and "θ_u" not in text
+    sized = describe_result(depth, T, params.with_changes(n_min=20), dark=False)
+    assert ("3000 counts in segments of at least n_min = 20 pixels: lower peak_contrast or "
+            "n_min") in sized
     # the same stripe found with the preset's contrast: the count of points, not a failure
     found = detect_surface(stack, params.with_changes(peak_contrast=30.0)).depth
     assert np.abs(found - true_peak_times()).max() < 0.05
