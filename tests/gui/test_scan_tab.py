@@ -135,3 +135,61 @@ def test_the_merged_mesh_is_drawn_in_3d_with_its_hole_boundaries(qtbot, scan_tab
     red = (image[..., 0] > 200) & (image[..., 1] < 80) & (image[..., 2] < 80)
     assert red.sum() > 20, "the hole boundaries are not drawn"
     assert page.view_label.text() == "merged mesh coloured by height, hole boundaries in red"
+
+
+def open_volume_scan(qtbot, tab, folder):
+    """Open a synthetic volume sweep (`tests.devices.workflows.test_scan.write_volume_scan`)
+    as a volume scan; the result page shows its volume."""
+    from tests.devices.workflows.test_scan import write_volume_scan
+
+    session, calib = write_volume_scan(folder)
+    tab.orientations_page.orientations_edit.setText("0")
+    tab.orientations_page.sheets_spin.setValue(SHEET_COUNT)
+    tab.object_page.mode_combo.setCurrentText("volume")
+    tab.choose_calibration(str(calib))
+    qtbot.waitUntil(lambda: "✓" in tab.calibration_page.check_label.text(), timeout=20000)
+    assert tab.calibration_page.path_edit.text() == str(calib)
+    tab.open_scan(str(session))
+    qtbot.waitUntil(lambda: tab.model.state is ScanState.RESULT, timeout=SCAN_TIMEOUT_MS)
+    assert tab.stack.currentWidget() is tab.result_page
+    return session, calib
+
+
+def test_a_volume_scan_reaches_its_slices_and_exports_the_volume(qtbot, scan_tab, tmp_path):
+    from processing.volume.formats import read_ome_zarr
+
+    tab = scan_tab
+    open_volume_scan(qtbot, tab, tmp_path)
+    page, result = tab.result_page, tab.model.result
+    assert page.caption.text() == result.summary() and result.summary().startswith("volume ")
+    slices = [plot.items[0].image for plot in page.preview_plots]
+    occupancy = result.volume.occupancy
+    z, y, x = (n // 2 for n in occupancy.shape)
+    np.testing.assert_array_equal(slices[0], occupancy[z])
+    np.testing.assert_array_equal(slices[2], occupancy[:, :, x])
+    assert slices[0].max() == pytest.approx(1.0, abs=0.01)   # the sphere's centre is inside
+    assert page.export_volume_button.isEnabled()
+    out = tmp_path / "exported.ome.zarr"
+    tab.export(str(out))
+    qtbot.waitUntil(lambda: tab.status_label.text() == f"exported {out}", timeout=20000)
+    volume, _origin, voxel = read_ome_zarr(out)
+    np.testing.assert_array_equal(volume, occupancy)
+
+
+@pytest.mark.xvfb
+def test_the_volume_is_rendered_with_its_isosurface_and_orthogonal_slices(qtbot, scan_tab,
+                                                                         tmp_path):
+    tab = scan_tab
+    open_volume_scan(qtbot, tab, tmp_path)
+    page, result = tab.result_page, tab.model.result
+    page.show3d_button.click()
+    qtbot.waitUntil(lambda: page.drawn is result, timeout=60000)
+    iso, *slices = page.actors
+    assert iso.mapper.dataset.n_cells == len(result.faces) and iso.prop.opacity < 1
+    assert len(slices) == 3
+    for actor in slices:                    # the occupancy sampled on each plane
+        values = np.asarray(actor.mapper.dataset.point_data["occupancy"])
+        assert values.max() > 0.9 and values.min() < 0.1
+    image = page.view3d.screenshot(return_img=True)
+    assert image.reshape(-1, image.shape[-1]).std(axis=0).max() > 10   # not a blank view
+    assert page.view_label.text().startswith("volume: isosurface")
