@@ -58,6 +58,10 @@ def run_gui(profile_path: Path | None = None, screenshot: Path | None = None,
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance() or QApplication(sys.argv[:1])
+    # Compile (or load from the cache) the median kernels off the GUI thread, so the studio
+    # starts at once and no detection waits for a compile.
+    from processing.spacetime.median_jit import warm_up_in_background
+    warm_up_in_background()
     app.setApplicationName("Light Transport Studio")
     app.setOrganizationName("LightTransportStudio")
     # A screenshot shows the default layout, whatever the user last arranged.

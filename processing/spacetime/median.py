@@ -12,6 +12,11 @@ The median of a voxel's 27 neighbours is computed with comparator networks on in
 Borders repeat the edge value (scipy.ndimage's ``mode="reflect"`` for a 3-wide window), so
 the result equals ``scipy.ndimage.median_filter(stack, size=3)`` exactly. Work is done in
 row blocks small enough for the CPU cache, on a thread pool (numpy releases the GIL).
+
+This is the numpy path. When numba is installed the same networks run compiled
+(`processing.spacetime.median_jit`, ``backend="compiled"``; the default ``"auto"`` picks it):
+there the pixel's three t-values are sorted first and S is per row, so no state is carried
+between frames but the raw frames t − 1, t, t + 1; both paths give identical results.
 """
 from __future__ import annotations
 
@@ -25,6 +30,8 @@ from processing.spacetime.networks import (merge_network, prune, sort3_network,
                                            sorted9_network)
 
 BLOCK_ROWS = 48
+#: ``backend`` values of `MedianStream`: "auto" takes "compiled" when numba is available.
+BACKENDS = ("auto", "numpy", "compiled")
 _M_RANKS = tuple(range(4, 14))   # ranks of merge(S_{t-1}, S_t) the median needs
 
 
@@ -126,24 +133,50 @@ class MedianStream:
         Integer dtype of the frames (uint8, uint16, int16, …).
     workers
         Threads; default: the CPUs available.
+    backend
+        "numpy" (the networks as numpy operations), "compiled" (the numba kernels of
+        `processing.spacetime.median_jit`; ValueError without numba) or "auto" (default:
+        compiled when available).
 
     Notes
     -----
     `push` returns the median frame t − 1 (none for the first frame); `finish` returns the
-    last one. Frames are never modified. Each thread works through a contiguous range of row
-    blocks, carrying per block the sorted neighbourhoods S_{t−1} and the merge M_{t−1}.
+    last one. Frames are never modified. Numpy path: each thread works through a contiguous
+    range of row blocks, carrying per block the sorted neighbourhoods S_{t−1} and the merge
+    M_{t−1}. Compiled path: copies of the last two frames are kept; each thread computes a
+    contiguous range of rows of the output frame from frames t − 1, t, t + 1.
     """
 
-    def __init__(self, shape: tuple[int, int], dtype, *, workers: int | None = None):
+    def __init__(self, shape: tuple[int, int], dtype, *, workers: int | None = None,
+                 backend: str = "auto"):
         if len(shape) != 2 or min(int(shape[0]), int(shape[1])) < 1:
             raise ValueError(f"shape must be (V, U) with V, U ≥ 1, got {shape}")
         self.shape = (int(shape[0]), int(shape[1]))
         self.dtype = np.dtype(dtype)
         if self.dtype.kind not in "ui":
             raise ValueError(f"dtype must be an integer type, got {self.dtype}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        from processing.spacetime import median_jit
+
+        compiled = backend != "numpy" and median_jit.available()
+        if backend == "compiled" and not compiled:
+            raise ValueError("the compiled median needs numba (pip install numba), and "
+                             "LTSTUDIO_MEDIAN=numpy must not be set")
+        self.backend = "compiled" if compiled else "numpy"
         height, width = self.shape
         self.workers = max(1, min(default_workers() if workers is None else int(workers),
                                   -(-height // BLOCK_ROWS)))
+        if compiled:
+            share = -(-height // self.workers)
+            self._rows = [(r, min(r + share, height)) for r in range(0, height, share)]
+            self._held = [np.empty(self.shape, self.dtype) for _ in range(3)]
+            self._prev = self._cur = None
+            self._executor = ThreadPoolExecutor(len(self._rows), "median") \
+                if len(self._rows) > 1 else None
+            self.frames_in = 0
+            self._done = False
+            return
         self._blocks = [_Block(r, min(r + BLOCK_ROWS, height), width, self.dtype)
                         for r in range(0, height, BLOCK_ROWS)]
         share = -(-len(self._blocks) // self.workers)
@@ -216,10 +249,26 @@ class MedianStream:
             raise ValueError(f"frame has shape {frame.shape}, expected {self.shape}")
         if frame.dtype != self.dtype:
             raise ValueError(f"frame has dtype {frame.dtype}, expected {self.dtype}")
+        if self.backend == "compiled":
+            return self._push_compiled(frame)
         out = np.empty(self.shape, self.dtype)
         self._run_all(np.pad(frame, 1, mode="edge"), out)
         self.frames_in += 1
         return out if self.frames_in > 1 else None
+
+    def _push_compiled(self, frame: np.ndarray) -> np.ndarray | None:
+        from processing.spacetime.median_jit import median_frame
+
+        held = next(b for b in self._held if b is not self._prev and b is not self._cur)
+        np.copyto(held, frame)
+        self.frames_in += 1
+        out = None
+        if self._cur is not None:   # frame 0's t−1 neighbour is itself
+            out = np.empty(self.shape, self.dtype)
+            median_frame(self._cur if self._prev is None else self._prev, self._cur, held,
+                         out, self._rows, self._executor)
+        self._prev, self._cur = self._cur, held
+        return out
 
     def finish(self) -> np.ndarray | None:
         """The median of the last frame; None if no frames were pushed."""
@@ -229,6 +278,13 @@ class MedianStream:
         if self.frames_in == 0:
             return None
         out = np.empty(self.shape, self.dtype)
+        if self.backend == "compiled":   # frame T−1's t+1 neighbour is itself
+            from processing.spacetime.median_jit import median_frame
+
+            median_frame(self._cur if self._prev is None else self._prev, self._cur, self._cur,
+                         out, self._rows, self._executor)
+            self._prev = self._cur = None
+            return out
         self._run_all(None, out)
         return out
 
@@ -246,9 +302,9 @@ class MedianStream:
 
 
 def iter_median_frames(frames: Iterable[np.ndarray], shape, dtype, *,
-                       workers: int | None = None):
+                       workers: int | None = None, backend: str = "auto"):
     """Yield the 3×3×3 median of each frame of ``frames`` (any iterable of (V, U) frames)."""
-    with MedianStream(shape, dtype, workers=workers) as stream:
+    with MedianStream(shape, dtype, workers=workers, backend=backend) as stream:
         for frame in frames:
             median = stream.push(frame)
             if median is not None:
@@ -258,7 +314,8 @@ def iter_median_frames(frames: Iterable[np.ndarray], shape, dtype, *,
             yield last
 
 
-def median_filter_3x3x3(stack: np.ndarray, *, workers: int | None = None) -> np.ndarray:
+def median_filter_3x3x3(stack: np.ndarray, *, workers: int | None = None,
+                        backend: str = "auto") -> np.ndarray:
     """Exact 3×3×3 median of an integer stack ``(t, v, u)`` with edge-repeating borders.
 
     Equals ``scipy.ndimage.median_filter(stack, size=3, mode="reflect")``, many times faster.
@@ -269,6 +326,8 @@ def median_filter_3x3x3(stack: np.ndarray, *, workers: int | None = None) -> np.
         ``(T, V, U)`` integer array (uint8, uint16, …).
     workers
         Threads; default: the CPUs available.
+    backend
+        "auto", "numpy" or "compiled" (`MedianStream`).
 
     Returns
     -------
@@ -282,6 +341,6 @@ def median_filter_3x3x3(stack: np.ndarray, *, workers: int | None = None) -> np.
         raise ValueError(f"stack must be of an integer dtype, got {stack.dtype}")
     out = np.empty_like(stack)
     for index, median in enumerate(iter_median_frames(stack, stack.shape[1:], stack.dtype,
-                                                      workers=workers)):
+                                                      workers=workers, backend=backend)):
         out[index] = median
     return out
