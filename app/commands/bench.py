@@ -30,6 +30,8 @@ def register(subparsers) -> None:
     sub = add_subcommands(subparsers, "bench", "benchmarks of the processing code")
     from app.commands._bench_brrdf import add_bench_brrdf
     add_bench_brrdf(sub)
+    from app.commands._bench_volume import add_bench_volume
+    add_bench_volume(sub)
     detect = sub.add_parser("detect", help="surface detection throughput (Mvoxel/s)")
     detect.add_argument("--frames", type=int, default=64, help="frames of the synthetic sweep")
     detect.add_argument("--resolution", default=None, metavar="WxH",

@@ -58,39 +58,80 @@ def torus(centre: Sequence[float], major: float, minor: float) -> Distance:
                                    + (z - cz) ** 2) - minor
 
 
+def rounded_box(centre: Sequence[float], half_extents: Sequence[float],
+                radius: float) -> Distance:
+    """A box of ``half_extents`` (x, y, z, mm) with edges rounded by ``radius`` (exact signed
+    distance; fills a frame box the way a sphere does not — the benchmark's object)."""
+    cx, cy, cz = centre
+    hx, hy, hz = (float(h) - radius for h in half_extents)
+    if min(hx, hy, hz) < 0:
+        raise ValueError(f"radius {radius} exceeds a half extent of {tuple(half_extents)}")
+
+    def distance(x, y, z):
+        qx, qy, qz = np.abs(x - cx) - hx, np.abs(y - cy) - hy, np.abs(z - cz) - hz
+        outside = np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2
+                          + np.maximum(qz, 0) ** 2)
+        return outside + np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0) - radius
+
+    return distance
+
+
+def _planar_sheets(calibration: ScannerCalibration) -> np.ndarray | None:
+    """The t-polynomial of z when every sheet is a plane z = const (only the constant
+    spatial term is non-zero, as `synthetic_volume_calibration` makes them by default)."""
+    model = calibration.sheets
+    constant = [i for i, e in enumerate(np.asarray(model.exponents).tolist())
+                if tuple(e) == (0, 0)]
+    others = np.delete(np.asarray(model.coefficients), constant, axis=0)
+    if len(constant) != 1 or np.any(others != 0):
+        return None
+    return np.asarray(model.coefficients)[constant[0]]
+
+
 def sheet_points(calibration: ScannerCalibration, t: float) -> np.ndarray:
-    """World points ``(V, U, 3)`` where each pixel's ray meets sheet t (straight rays)."""
+    """World points ``(V, U, 3)`` where each pixel's ray meets sheet t (straight rays).
+
+    Sheets that are planes z = const are met in closed form (what the general cubic of
+    `triangulate` finds too, ~100× faster: the benchmark renders 1.1 G voxel sweeps)."""
     from processing.calibration.triangulation import triangulate
 
-    height, width = calibration.rays.shape
+    rays = calibration.rays
+    planar = _planar_sheets(calibration)
+    if planar is not None:
+        z = float(np.polyval(planar, t))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (z - rays.origin[..., 2]) / rays.direction[..., 2]
+        return rays.origin + s[..., None] * rays.direction
+    height, width = rays.shape
     vv, uu = np.mgrid[0:height, 0:width]
-    return triangulate(calibration.rays, calibration.sheets, uu, vv, np.full(uu.shape, t))
+    return triangulate(rays, calibration.sheets, uu, vv, np.full(uu.shape, t))
 
 
 def render_sweep(calibration: ScannerCalibration, distance: Distance, *,
                  inclusions: Sequence[tuple[Sequence[float], float]] = (),
                  level: float = 2000.0, falloff: float = 0.002, noise: float = 0.0,
                  sheets: int | None = None, seed: int = 0,
-                 dtype=np.uint16) -> np.ndarray:
+                 dtype=np.uint16, first: int = 0) -> np.ndarray:
     """A sweep ``(T, V, U)`` of a clear object given by its signed distance (mm, < 0 inside).
 
     The fluorescent liquid in the sheet is ``level`` counts (falling by ``falloff`` per
     sheet); a pixel on the object's edge is dark in proportion to the part of its footprint
     inside (linear in the signed distance over one pixel). Each inclusion (centre, radius mm)
     is dark and shadows everything on the far side from the laser (−x) within its radius of
-    its fan ray (along x).
+    its fan ray (along x). ``first``: render sheets first … first + sheets − 1 only (the
+    same frames as those of the whole sweep, noise apart: a sweep written range by range).
     """
     height, width = calibration.rays.shape
     total = sheets if sheets is not None else _sheet_count(calibration)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed + first)
     frames = np.zeros((total, height, width), dtype)
-    focal_mm = None
-    for t in range(total):
+    # a pixel's footprint (mm) on sheet 0, whichever range is rendered
+    start = sheet_points(calibration, 0.0)
+    focal_mm = float(np.nanmedian(np.linalg.norm(start[:, 1:] - start[:, :-1], axis=-1)))
+    for index in range(total):
+        t = first + index
         points = sheet_points(calibration, float(t))
         x, y, z = points[..., 0], points[..., 1], points[..., 2]
-        if focal_mm is None:
-            step = np.linalg.norm(points[:, 1:] - points[:, :-1], axis=-1)
-            focal_mm = float(np.nanmedian(step))
         cover = np.clip(0.5 - distance(x, y, z) / focal_mm, 0.0, 1.0)
         for (px, py, pz), radius in inclusions:
             off = np.hypot(y - py, z - pz)
@@ -102,7 +143,7 @@ def render_sweep(calibration: ScannerCalibration, distance: Distance, *,
         info = np.iinfo(dtype) if np.dtype(dtype).kind in "iu" else None
         if info is not None:
             image = np.clip(np.rint(image), info.min, info.max)
-        frames[t] = np.nan_to_num(image).astype(dtype)
+        frames[index] = np.nan_to_num(image).astype(dtype)
     return frames
 
 
