@@ -7,6 +7,9 @@ ray origin if several are), NaN where there is none.
 """
 from __future__ import annotations
 
+import logging
+import os
+import threading
 from math import comb
 
 import numpy as np
@@ -14,6 +17,31 @@ import numpy as np
 from processing.calibration.errors import CalibrationError
 from processing.calibration.rays import RayField, sample_bilinear
 from processing.calibration.sheets import SheetModel
+
+log = logging.getLogger(__name__)
+_compiled: dict = {}
+_compiled_lock = threading.Lock()
+
+
+def _newton_kernel():
+    """The compiled per-pixel fast path (`_triangulation_kernels`), or None without numba
+    (or with ``LTSTUDIO_TRIANGULATION=numpy``)."""
+    if os.environ.get("LTSTUDIO_TRIANGULATION", "").strip().lower() == "numpy":
+        return None
+    with _compiled_lock:
+        if "kernel" not in _compiled:
+            try:
+                from processing.calibration._triangulation_kernels import newton_frame
+            except ImportError as exc:
+                log.warning("compiled triangulation unavailable (%s); using numpy", exc)
+                newton_frame = None
+            _compiled["kernel"] = newton_frame
+            try:
+                workers = max(1, len(os.sched_getaffinity(0)))
+            except AttributeError:  # pragma: no cover - not Linux
+                workers = max(1, os.cpu_count() or 1)
+            _compiled["workers"] = workers
+        return _compiled["kernel"]
 
 
 def _binomial_powers(p: np.ndarray, d: np.ndarray, degree: int) -> list[np.ndarray]:
@@ -281,10 +309,13 @@ class FrameTriangulator:
         The sheet model.
     volume
         ``(2, 3)`` min/max corners (mm) of the reconstruction volume.
+    compiled
+        Use the compiled per-pixel fast path when numba is installed (the same arithmetic
+        as the numpy path, on all CPUs); False: numpy only.
     """
 
     def __init__(self, rays: RayField, model: SheetModel, volume: np.ndarray | None = None,
-                 *, chunk: int = 16384):
+                 *, chunk: int = 16384, compiled: bool = True):
         self.shape = rays.shape
         self.volume = None if volume is None else np.asarray(volume, dtype=np.float64)
         if self.volume is not None and (self.volume.shape != (2, 3)
@@ -294,10 +325,13 @@ class FrameTriangulator:
         self.scale = (float(np.linalg.norm(self.volume[1] - self.volume[0]))
                       if self.volume is not None else 1000.0)
         self.chunk = chunk
+        self.compiled = compiled
         calibrated = rays.calibrated.ravel()
         self.pixels = np.flatnonzero(calibrated)
-        self.origin = rays.origin.reshape(-1, 3)[self.pixels]
-        self.direction = rays.direction.reshape(-1, 3)[self.pixels]
+        self.origin = np.ascontiguousarray(rays.origin.reshape(-1, 3)[self.pixels],
+                                           dtype=np.float64)
+        self.direction = np.ascontiguousarray(rays.direction.reshape(-1, 3)[self.pixels],
+                                              dtype=np.float64)
         self.table = np.concatenate(
             [ray_polynomial_table(model, self.origin[i:i + chunk], self.direction[i:i + chunk])
              for i in range(0, len(self.pixels), chunk)], axis=2) if len(self.pixels) else \
@@ -308,8 +342,16 @@ class FrameTriangulator:
         t = np.asarray(t, dtype=np.float64)
         if t.shape != self.shape:
             raise CalibrationError(f"t has shape {t.shape}, the calibration is {self.shape}")
-        out = np.full((t.size, 3), np.nan)
         t_flat = t.reshape(-1)[self.pixels]
+        if self.compiled and _newton_kernel() is not None:
+            points = self._compiled_points(t_flat)
+            if len(self.pixels) == t.size:          # every pixel calibrated: in order
+                return points.reshape(*self.shape, 3)
+            out = np.full((t.size, 3), np.nan)
+            out[self.pixels] = points
+            return out.reshape(*self.shape, 3)
+
+        out = np.full((t.size, 3), np.nan)
         lit = np.flatnonzero(np.isfinite(t_flat))
         for start in range(0, len(lit), self.chunk):
             idx = lit[start:start + self.chunk]
@@ -318,3 +360,33 @@ class FrameTriangulator:
                                                           self.direction[idx], self.volume,
                                                           self.scale)
         return out.reshape(*self.shape, 3)
+
+    def _compiled_points(self, t_flat: np.ndarray) -> np.ndarray:
+        """Points of the calibrated pixels: the compiled Newton fast path on all threads,
+        the numpy closed form for the pixels it does not accept (as `solve_ray_polynomials`)."""
+        kernel = _newton_kernel()
+        count = len(t_flat)
+        points = np.empty((count, 3))
+        accepted = np.empty(count, bool)
+        has_volume = self.volume is not None
+        lo, hi = (self.volume[0], self.volume[1]) if has_volume else (np.zeros(3), np.zeros(3))
+        args = (self.table, t_flat, self.origin, self.direction, lo, hi, has_volume,
+                self.scale, self.scale ** 2, self.scale ** 3, points, accepted)
+        parts = _compiled["workers"] if count >= 65536 else 1
+        bounds = np.linspace(0, count, parts + 1).astype(np.int64)
+        # The kernel releases the GIL: one part per CPU, the last on this thread (threads
+        # live for one call, ~0.1 ms, so a triangulator owns nothing to close).
+        helpers = [threading.Thread(target=kernel, args=(*args, int(a), int(b)),
+                                    name="triangulate")
+                   for a, b in zip(bounds[:-2], bounds[1:-1])]
+        for helper in helpers:
+            helper.start()
+        kernel(*args, int(bounds[-2]), int(bounds[-1]))
+        for helper in helpers:
+            helper.join()
+        rest = np.flatnonzero(~accepted)
+        if len(rest):
+            poly = _horner_in_t(self.table[:, :, rest], t_flat[rest])
+            points[rest] = _closed_form_points(poly, self.origin[rest], self.direction[rest],
+                                               self.volume, self.scale)
+        return points
