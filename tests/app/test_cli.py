@@ -96,7 +96,7 @@ def test_devices_check_virtual_profile_all_ok(tmp_path):
     (["devices", "check", "--profile", "/nonexistent/profile.toml"], "profile file not found"),
     (["--profile", "/nonexistent.toml", "--screenshot", "/tmp/x.png"], "profile file not found"),
     (["--screenshot", "/tmp/shot.jpg"], "must end in .png"),
-    (["--tab", "9", "--screenshot", "/tmp/shot.png"], "tabs 0 to 3"),
+    (["--tab", "9", "--screenshot", "/tmp/shot.png"], "tabs 0 to 4"),
     (["no-such-command"], "invalid choice"),
 ])
 def test_bad_input_gives_one_line_reason_and_nonzero_exit(args, message):

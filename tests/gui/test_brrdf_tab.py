@@ -50,7 +50,7 @@ def measure_small(qtbot, window) -> BrrdfTab:
 
 
 def test_the_tab_plans_measures_and_shows_the_reconstruction_and_previews(qtbot, make_studio):
-    window = make_studio(tab=2)
+    window = make_studio(tab=3)
     tab = brrdf_tab(window)
     assert "virtual goniometer's own devices" in tab.devices_label.text()
     small_plan(tab)
@@ -109,7 +109,7 @@ def test_the_tab_plans_measures_and_shows_the_reconstruction_and_previews(qtbot,
 def test_bad_input_gives_one_line_and_leaves_the_tab_usable(qtbot, make_studio, tmp_path):
     from resources import resource_path
 
-    window = make_studio(tab=2)
+    window = make_studio(tab=3)
     tab = brrdf_tab(window)
     notifications = window.notification_panel.list
     before = notifications.topLevelItemCount()

@@ -145,7 +145,7 @@ def test_the_waves_tab_refuses_garbled_presets_and_actuators_and_is_left_as_it_w
         qtbot, make_studio, valid, tmp_path):  # noqa: F811 (the fixture imported above)
     from widgets.waves.tab import WavesTab
 
-    window = make_studio(tab=3)
+    window = make_studio(tab=4)
     tab = window.findChild(WavesTab)
     model = tab.model
     qtbot.waitUntil(lambda: not window.context.tasks.active, timeout=30000)

@@ -9,10 +9,11 @@ from app.tabs import TABS
 from devices.profile import ROLES
 from widgets.common.tasks import TaskProgress
 
-EXPECTED_TABS = ["Scanner calibration", "Space-time viewer", "BRRDF planning", "Wave synthesis"]
+EXPECTED_TABS = ["Scanner calibration", "Space-time viewer", "Guided scan", "BRRDF planning",
+                 "Wave synthesis"]
 
 
-def test_four_workflow_tabs_in_order(studio):
+def test_the_workflow_tabs_in_order(studio):
     titles = [studio.tab_widget.tabText(i) for i in range(studio.tab_widget.count())]
     assert titles == EXPECTED_TABS == [spec.title for spec in TABS]
     for tab in studio.tabs:

@@ -47,7 +47,7 @@ def test_the_brrdf_tab_restores_what_it_saved(make_studio):
     def brrdf(window):
         return next(tab for tab in window.tabs if tab.key == "brrdf")
 
-    first = make_studio(connect=False, tab=2)
+    first = make_studio(connect=False, tab=3)
     page = brrdf(first).sample_page
     page.angles_edit.setText("0:150:10")
     page.keys_edit.setText("0,60,150")
@@ -56,7 +56,7 @@ def test_the_brrdf_tab_restores_what_it_saved(make_studio):
     page.choose_resolution((320, 240))
     page.choose_bins(64)
     first.close()                                        # the window saves its tabs
-    page = brrdf(make_studio(connect=False, tab=2)).sample_page
+    page = brrdf(make_studio(connect=False, tab=3)).sample_page
     assert page.angles_edit.text() == "0:150:10" and page.keys_edit.text() == "0,60,150"
     assert page.target_radio.isChecked() and not page.pairs_radio.isChecked()
     assert page.saturate_check.isChecked()

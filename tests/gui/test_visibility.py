@@ -253,7 +253,7 @@ def test_every_page_of_the_brrdf_tab_shows_its_controls(qtbot, make_studio):
     virtual goniometer: live image and progress, PCA maps, pairs, reconstruction, previews."""
     from tests.gui.test_brrdf_tab import measure_small
 
-    window = make_studio(tab=2)
+    window = make_studio(tab=3)
     tab = tab_of(window, "brrdf")
     problems = []
 

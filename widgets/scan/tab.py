@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from PySide6.QtCore import QSettings, QTimer
-from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QListWidget, QPushButton,
+from PySide6.QtWidgets import (QButtonGroup, QFileDialog, QHBoxLayout, QPushButton,
                                QStackedWidget, QVBoxLayout, QWidget)
 
 from devices.workflows.scan import ScanState, ScanWorkflow, parse_orientations
@@ -51,9 +51,15 @@ class ScanTab(WorkflowTab):
         self.calibration_page, self.scan_page = CalibrationPage(), ScanPage()
         self.reconstruction_page, self.result_page = ReconstructionPage(), ResultPage(
             context.jobs)
-        self.steps = QListWidget()
-        self.steps.addItems(list(STEPS))
-        self.steps.setFixedWidth(self.steps.sizeHintForColumn(0) + 24)
+        self.steps = QButtonGroup(self)           # the steps, one checkable button each
+        steps_column = QVBoxLayout()
+        for index, text in enumerate(STEPS):
+            button = QPushButton(text)
+            button.setCheckable(True)
+            button.setStyleSheet("text-align: left; padding: 4px 8px")
+            self.steps.addButton(button, index)
+            steps_column.addWidget(button)
+        steps_column.addStretch(1)
         self.stack = QStackedWidget()
         for page in (self.object_page, self.orientations_page, self.calibration_page,
                      self.scan_page, self.reconstruction_page, self.result_page):
@@ -73,13 +79,13 @@ class ScanTab(WorkflowTab):
         right.addLayout(nav)
         body = QWidget()
         layout = QHBoxLayout(body)
-        layout.addWidget(self.steps)
+        layout.addLayout(steps_column)
         layout.addLayout(right, 1)
         self.refresh_timer = QTimer(self)
         self.refresh_timer.setInterval(DISPLAY_INTERVAL_MS)
         self.refresh_timer.timeout.connect(self._refresh_sweep)
         self._connect()
-        self.steps.setCurrentRow(0)
+        self.go_to(0)
         self._show_state()
         self.object_page.set_virtual_rig(context.studio.virtual_rig is not None)
         self._show_calibration(*self.model.calibration_summary())
@@ -87,7 +93,7 @@ class ScanTab(WorkflowTab):
 
     def _connect(self) -> None:
         model, pages = self.model, self
-        self.steps.currentRowChanged.connect(self.go_to)
+        self.steps.idClicked.connect(self.go_to)
         self.back_button.clicked.connect(lambda: self.go_to(self.stack.currentIndex() - 1))
         self.next_button.clicked.connect(lambda: self.go_to(self.stack.currentIndex() + 1))
         self.open_button.clicked.connect(lambda: self.open_scan(self._ask_session()))
@@ -120,9 +126,7 @@ class ScanTab(WorkflowTab):
         if self.stack.currentIndex() <= 2:
             self.apply_settings()
         self.stack.setCurrentIndex(index)
-        self.steps.blockSignals(True)
-        self.steps.setCurrentRow(index)
-        self.steps.blockSignals(False)
+        self.steps.button(index).setChecked(True)
         self.back_button.setEnabled(index > 0)
         self.next_button.setEnabled(index < self.stack.count() - 1)
 
