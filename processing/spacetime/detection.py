@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from processing.spacetime.median import MedianStream
+from processing.spacetime.median import MedianStream, default_workers
 from processing.spacetime.params import DetectionError, DetectionParams
 from processing.spacetime.segments import enforce_monotonic, remove_small_segments, trim_edges
 
@@ -197,6 +198,11 @@ class SurfaceDetector:
         self.frames_in = 0
         self._finished = False
         self._prefiltered = False
+        self._compiled = _compiled_candidates() if self.params.blur_sigma <= 0 else None
+        self._scratch = None
+        self._threads = default_workers() if workers is None else max(1, int(workers))
+        self._pool = ThreadPoolExecutor(self._threads, "detect") \
+            if self._compiled is not None and self._threads > 1 and shape[0] >= 64 else None
 
     # -- properties ------------------------------------------------------------------------
     @property
@@ -266,6 +272,8 @@ class SurfaceDetector:
     def _candidates(self, i: int):
         g = dict(self._gt)
         width = self.shape[1]
+        if self._compiled is not None:
+            return self._candidates_compiled(g[i - 1], g[i], g[i + 1], dict(self._med)[i])
         flat = np.flatnonzero(g[i] < self.params.theta_t)
         g_mid, g_prev, g_next = (g[t].reshape(-1)[flat] for t in (i, i - 1, i + 1))
         local = (g_mid < g_prev) & (g_mid <= g_next)
@@ -284,6 +292,38 @@ class SurfaceDetector:
         passing = np.zeros(self.shape, bool)
         passing[v[good], u[good]] = True
         return v, u, offset, _dilate_u(passing)
+
+    def _candidates_compiled(self, g_prev, g_mid, g_next, frame):
+        """`_candidates` in one compiled pass (`_detection_kernels.frame_candidates`)."""
+        kernel = self._compiled
+        if self._scratch is None:
+            size = self.shape[0] * self.shape[1]
+            self._scratch = (np.empty(size, np.int64), np.empty(size, np.float64),
+                             np.empty(self.shape, bool))
+        flat, offset, raw = self._scratch
+        passing = np.empty(self.shape, bool)
+        field_ = self.laser_field if self.laser_field is not None \
+            else np.zeros((1, 1, 2), np.float32)
+        lu, lv = self.params.laser_unit
+        # theta_t compared in float32, as numpy compares a float32 image with a Python float
+        args = (g_prev, g_mid, g_next, frame, np.float32(self.params.theta_t),
+                float(self.params.theta_u), math.cos(math.radians(self.params.theta_alpha_deg)),
+                float(lu), float(lv), field_, self.laser_field is not None, flat, offset, raw,
+                passing)
+        height, width = self.shape
+        if self._pool is None:
+            parts = [(0, height, kernel(*args, 0, height))]
+        else:   # row ranges on the pool's threads (the kernel releases the GIL)
+            share = -(-height // self._threads)
+            ranges = [(r, min(r + share, height)) for r in range(0, height, share)]
+            futures = [self._pool.submit(kernel, *args, r0, r1) for r0, r1 in ranges]
+            parts = [(r0, r1, future.result()) for (r0, r1), future in zip(ranges, futures)]
+        picked = [slice(r0 * width, r0 * width + count) for r0, _, count in parts]
+        chosen = np.concatenate([flat[p] for p in picked]) if len(picked) > 1 else flat[picked[0]]
+        v, u = np.divmod(chosen, width)
+        shifts = np.concatenate([offset[p] for p in picked]) if len(picked) > 1 \
+            else offset[picked[0]].copy()
+        return v, u, shifts, passing
 
     def _on_candidates(self, i: int, cand) -> list[FrameDetections]:
         self._cand.append((i, *cand))
@@ -388,6 +428,7 @@ class SurfaceDetector:
                 if total - 2 >= 1:
                     out.append(self._keep(total - 2))
         self._finished = True
+        self.close()
         self._med.clear()
         self._gt.clear()
         self._spatial.clear()
@@ -395,9 +436,26 @@ class SurfaceDetector:
         return out
 
     def close(self) -> None:
-        """Release the median thread pool (finish does it too)."""
+        """Release the thread pools of the median and the candidates (finish does it too)."""
         if self._median is not None:
             self._median.close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+def _compiled_candidates():
+    """The compiled candidate kernel when the compiled median is in use (numba installed,
+    ``LTSTUDIO_MEDIAN`` not "numpy"), else None: the numpy stages."""
+    from processing.spacetime import median_jit
+
+    if median_jit.kernel() is None:
+        return None
+    try:
+        from processing.spacetime._detection_kernels import frame_candidates
+    except ImportError:   # pragma: no cover - numba imports but the module does not
+        return None
+    return frame_candidates
 
 
 def finish_depth(depth_raw: np.ndarray, params: DetectionParams, frames: int) -> DetectionResult:

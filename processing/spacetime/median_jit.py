@@ -75,7 +75,8 @@ def median_frame(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, out: np.nda
 
 
 def warm_up(dtypes=WARM_DTYPES) -> float:
-    """Compile (or load from the cache) the kernels for ``dtypes``; returns the seconds taken.
+    """Compile (or load from the cache) the median and the detector's candidate kernel
+    (`processing.spacetime._detection_kernels`) for ``dtypes``; returns the seconds taken.
 
     0.0 when the backend is unavailable.
     """
@@ -83,9 +84,15 @@ def warm_up(dtypes=WARM_DTYPES) -> float:
     median_rows = kernel()
     if median_rows is None:
         return 0.0
+    from processing.spacetime._detection_kernels import frame_candidates
+
+    g = np.zeros((3, 3), np.float32)
     for dtype in dtypes:
         frame = np.zeros((3, 3), dtype)
         median_rows(frame, frame, frame, np.empty_like(frame), 0, 3)
+        frame_candidates(g, g, g, frame, np.float32(-1.0), 0.0, 0.5, 1.0, 0.0,
+                         np.zeros((1, 1, 2), np.float32), False, np.empty(9, np.int64),
+                         np.empty(9), np.empty((3, 3), bool), np.empty((3, 3), bool), 0, 3)
     seconds = time.perf_counter() - started
     log.info("compiled median ready for %s in %.2f s",
              ", ".join(np.dtype(d).name for d in dtypes), seconds)
