@@ -8,6 +8,10 @@ Three measurements on synthetic sweeps with a known surface (`processing.spaceti
   against the batch result;
 * ``--out-of-core``: the sweep is written to a Zarr store frame by frame, then detected
   chunk-wise (or with ``--dask``) from the store; reports the peak memory of the detection.
+
+The compiled kernels are compiled (or loaded from numba's cache) before any timing, and
+that time is reported (``kernel_warm_up_s``); ``--backend numpy`` measures the numpy stages
+alone in the same way (the detector without numba).
 """
 from __future__ import annotations
 
@@ -49,6 +53,9 @@ def register(subparsers) -> None:
     detect.add_argument("--no-reference", action="store_true",
                         help="skip the reference implementation")
     detect.add_argument("--workers", type=int, default=None, help="threads (default: CPUs)")
+    detect.add_argument("--backend", choices=("auto", "numpy"), default="auto",
+                        help="numpy: the detector's numpy stages only, as without numba "
+                             "(default auto: the compiled kernels when numba is installed)")
     finish_command(detect, bench_detect)
 
 
@@ -88,12 +95,22 @@ def bench_detect(args: argparse.Namespace) -> int:
     width, height = parse_resolution(args.resolution or default)
     if args.dask and not args.out_of_core:
         raise CommandError("--dask needs --out-of-core")
+    import os
+
+    from processing.spacetime import median_jit
+
+    if args.backend == "numpy":
+        os.environ["LTSTUDIO_MEDIAN"] = "numpy"
+    # Compile or load the kernels before any timing (the studio does it at start).
+    warm_up_s = median_jit.warm_up((np.uint16,))
     if args.streaming:
         data = _bench_streaming(args, width, height)
     elif args.out_of_core:
         data = _bench_out_of_core(args, width, height)
     else:
         data = _bench_batch(args, width, height)
+    data.update(backend="compiled" if median_jit.available() else "numpy",
+                kernel_warm_up_s=warm_up_s)
     emit(data, args.json, _text)
     return 0 if data.get("same_surface", True) else 1
 
@@ -199,6 +216,8 @@ def _bench_out_of_core(args, width: int, height: int) -> dict:
 
 def _text(data: dict) -> str:
     size = f"{data['frames']} frames of {data['width']}×{data['height']}"
+    if "backend" in data:
+        size += f" ({data['backend']} stages)"
     if data["mode"] == "batch":
         lines = [f"detection: {size}, {data['mvoxel']:.1f} Mvoxel",
                  f"  fast:      {data['mvoxel_per_s']:8.1f} Mvoxel/s ({data['seconds']:.2f} s)"]
