@@ -179,6 +179,16 @@ def reconstruct_volume_command(args: argparse.Namespace) -> int:
     chunks = reader.check_chunks()
     if not chunks.ok:
         raise CommandError(f"{args.session}: {chunks.describe()}")
+    from processing.calibration.compatibility import (calibration_mismatch, session_mode,
+                                                      session_sheet_count)
+    height, width = reader.frame_shape
+    problem = calibration_mismatch(calibration, resolution=(width, height),
+                                   sheet_count=session_sheet_count(reader.attributes),
+                                   calibration_name=str(args.calibration),
+                                   data_name=f"the frames of {args.session}",
+                                   mode=session_mode(reader.attributes))
+    if problem is not None:
+        raise CommandError(problem)
     try:
         result = reconstruct_volume(reader.frame_source(), calibration, params,
                                     voxel_mm=args.voxel_mm, use_dask=args.dask,

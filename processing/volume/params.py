@@ -70,6 +70,11 @@ class VolumeParams:
         Step 5: voxels added around the object's box in the world grid.
     downsample
         Step 5: block-mean downsampling factor of the world volume (1: none; seed: 2).
+    ray_extension
+        Step 5: the ray field is continued this fraction of the image height beyond the
+        calibrated pixels (an object on the turntable reaches below the target's lowest dot
+        row; `processing.volume.resample.extend_rays`); an object beyond it is refused as
+        larger than the calibrated volume. 0: calibrated pixels only.
     lattice_voxels
         Step 5: spacing of the lattice on which the calibration is inverted exactly
         (between lattice points the smooth correction is interpolated).
@@ -92,6 +97,7 @@ class VolumeParams:
     horizontal_min_height_px: int = 5
     margin_voxels: int = 3
     downsample: int = 1
+    ray_extension: float = 0.1
     lattice_voxels: int = 16
     chunk_frames: int = 32
 
@@ -102,6 +108,8 @@ class VolumeParams:
             value = getattr(self, name)
             self._require(name, _is_number(value) and low < value < high,
                           f"a number within ({low:g}, {high:g})")
+        self._require("ray_extension", _is_number(self.ray_extension)
+                      and 0.0 <= self.ray_extension <= 0.5, "a number within [0, 0.5]")
         self._require("reference_median_px", _is_int(self.reference_median_px)
                       and self.reference_median_px >= 1 and self.reference_median_px % 2 == 1,
                       "an odd integer ≥ 1")

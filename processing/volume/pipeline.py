@@ -27,7 +27,7 @@ from scipy import ndimage
 from processing.calibration.calibration_file import ScannerCalibration
 from processing.volume import filters
 from processing.volume.params import VolumeError, VolumeParams
-from processing.volume.resample import GridMapping, WorldGrid, grid_for_box
+from processing.volume.resample import GridMapping, WorldGrid, extend_rays, grid_for_box
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +53,8 @@ class VolumeResult:
     box: filters.ObjectBox | None = None
     shadows: int = 0
     max_correction_px: float = 0.0
+    #: the ray field's continuation beyond the calibrated pixels (`resample.extend_rays`)
+    ray_extension: dict = field(default_factory=dict)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -218,6 +220,7 @@ def reconstruct_volume(frames, calibration: ScannerCalibration,
 
         # 5. resampling into world voxels
         clock = time.perf_counter()
+        calibration, extension = extend_rays(calibration, params.ray_extension * height)
         grid = grid_for_box(calibration, box.t, box.v, box.u, voxel_mm,
                             params.margin_voxels * params.downsample, name)
         mapping = GridMapping(calibration, grid, params.lattice_voxels,
@@ -239,7 +242,7 @@ def reconstruct_volume(frames, calibration: ScannerCalibration,
     report(1.0, "done")
     return VolumeResult(occupancy, grid.origin_mm, grid.voxel_mm, vertices, faces,
                         object_voxels, time.perf_counter() - started, stages, box, count,
-                        mapping.max_correction_px)
+                        mapping.max_correction_px, extension)
 
 
 def _segment_dask(frames, blocks, refs, params, scheduler, workers, report):

@@ -14,7 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from processing.calibration.calibration_file import ScannerCalibration
-from processing.calibration.rays import sample_bilinear
+from processing.calibration.rays import RayField, sample_bilinear
 from processing.calibration.triangulation import triangulate
 from processing.volume.params import VolumeError
 
@@ -245,3 +245,67 @@ def _weights(count: int, lattice: np.ndarray) -> np.ndarray:
     matrix[np.arange(count), j] = 1 - w
     matrix[np.arange(count), j + 1] += w
     return matrix
+
+
+def _monomials(u: np.ndarray, v: np.ndarray, degree: int) -> np.ndarray:
+    return np.stack([u ** i * v ** j for i in range(degree + 1) for j in range(degree + 1 - i)],
+                    axis=-1)
+
+
+def extend_rays(calibration: ScannerCalibration, reach_px: float, *, degree: int = 4,
+                band_px: float = 40.0) -> tuple[ScannerCalibration, dict]:
+    """The calibration with its ray field continued ``reach_px`` pixels beyond the calibrated
+    region (an object standing on the turntable reaches below the target's lowest row).
+
+    Each ray is represented by its points on the two planes bounding the calibrated volume in
+    z; their (x, y) are fitted as polynomials of ``degree`` in (u, v) over the calibrated
+    pixels within ``band_px`` of the region's edge, and evaluated at the uncalibrated pixels
+    within ``reach_px`` of it. The calibrated rays are unchanged; the volume bounds grow in x
+    and y to hold the continued rays. Returns the calibration and ``{"pixels": added,
+    "fit_rms_mm": the fit's RMS on the pixels it was fitted to}``.
+    """
+    rays = calibration.rays
+    calibrated = rays.calibrated
+    missing = ~calibrated
+    if reach_px <= 0 or not missing.any() or calibrated.sum() < 50:
+        return calibration, {"pixels": 0, "fit_rms_mm": 0.0}
+    outside = ndimage.distance_transform_edt(missing)
+    inside = ndimage.distance_transform_edt(calibrated)
+    fill = missing & (outside <= reach_px)
+    if not fill.any():
+        return calibration, {"pixels": 0, "fit_rms_mm": 0.0}
+    band = calibrated & (inside <= band_px)
+    height, width = rays.shape
+    vv, uu = np.nonzero(band)
+    scale = float(max(width, height))
+    bounds = np.asarray(calibration.volume_bounds_mm, np.float64)
+    planes = bounds[:, 2]
+    origin, direction = rays.origin[vv, uu], rays.direction[vv, uu]
+    basis = _monomials(uu / scale, vv / scale, degree)
+    fv, fu = np.nonzero(fill)
+    target_basis = _monomials(fu / scale, fv / scale, degree)
+    continued, residuals = [], []
+    for z in planes:
+        s = (z - origin[:, 2]) / direction[:, 2]
+        xy = origin[:, :2] + s[:, None] * direction[:, :2]
+        coefficients, *_ = np.linalg.lstsq(basis, xy, rcond=None)
+        residuals.append(basis @ coefficients - xy)
+        continued.append(np.column_stack([target_basis @ coefficients, np.full(len(fu), z)]))
+    near, far = continued
+    new_direction = far - near
+    new_direction /= np.linalg.norm(new_direction, axis=1, keepdims=True)
+    new_origin = rays.origin.copy()
+    new_dir = rays.direction.copy()
+    new_origin[fv, fu] = near
+    new_dir[fv, fu] = new_direction
+    residual = rays.residual_mm.copy()
+    residual[fv, fu] = 0.0
+    count = rays.count.copy()
+    extended = RayField(new_origin, new_dir, residual, count)
+    points = np.concatenate(continued)
+    low = np.minimum(bounds[0], np.r_[points[:, :2].min(axis=0), bounds[0, 2]])
+    high = np.maximum(bounds[1], np.r_[points[:, :2].max(axis=0), bounds[1, 2]])
+    fit_rms = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)))
+    return (ScannerCalibration(extended, calibration.sheets, np.array([low, high]),
+                               calibration.metadata, calibration.laser_direction),
+            {"pixels": int(fill.sum()), "fit_rms_mm": fit_rms})
