@@ -63,8 +63,7 @@ def build_scene(result) -> list:
             boundary = pv.PolyData(vertices, lines=lines)
             actor = pv.Actor(mapper=pv.DataSetMapper(boundary))
             actor.prop.color = BOUNDARY_RGB
-            actor.prop.line_width = 4.0
-            actor.prop.render_lines_as_tubes = True
+            actor.prop.line_width = 2.0
             actors.append(actor)
         return actors
     volume = result.volume
@@ -105,7 +104,7 @@ class ResultPage(QWidget):
         self.export_mesh_button = QPushButton("Export mesh…")
         self.export_volume_button = QPushButton("Export volume…")
         self.previews = pg.GraphicsLayoutWidget()
-        self.previews.setMinimumHeight(180)
+        self.previews.setMinimumHeight(120)
         self.preview_plots = [self.previews.addPlot(row=0, col=i) for i in range(3)]
         for plot in self.preview_plots:
             plot.setAspectLocked(True)
@@ -183,7 +182,7 @@ class ResultPage(QWidget):
             from pyvistaqt import QtInteractor
 
             self.view3d = QtInteractor(auto_update=False)
-            self.view3d.setMinimumSize(200, 150)
+            self.view3d.setMinimumSize(200, 120)
             self._view_column.addWidget(self.view3d, 1)
         self._build()
 
