@@ -168,6 +168,7 @@ class MedianStream:
         self.workers = max(1, min(default_workers() if workers is None else int(workers),
                                   -(-height // BLOCK_ROWS)))
         if compiled:
+            self._kernel = median_jit.kernel()
             share = -(-height // self.workers)
             self._rows = [(r, min(r + share, height)) for r in range(0, height, share)]
             self._held = [np.empty(self.shape, self.dtype) for _ in range(3)]
@@ -266,7 +267,7 @@ class MedianStream:
         if self._cur is not None:   # frame 0's t−1 neighbour is itself
             out = np.empty(self.shape, self.dtype)
             median_frame(self._cur if self._prev is None else self._prev, self._cur, held,
-                         out, self._rows, self._executor)
+                         out, self._rows, self._executor, self._kernel)
         self._prev, self._cur = self._cur, held
         return out
 
@@ -282,7 +283,7 @@ class MedianStream:
             from processing.spacetime.median_jit import median_frame
 
             median_frame(self._cur if self._prev is None else self._prev, self._cur, self._cur,
-                         out, self._rows, self._executor)
+                         out, self._rows, self._executor, self._kernel)
             self._prev = self._cur = None
             return out
         self._run_all(None, out)

@@ -62,9 +62,10 @@ def available() -> bool:
 
 
 def median_frame(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, out: np.ndarray,
-                 ranges: list[tuple[int, int]], executor=None) -> None:
-    """Median of frame ``cur`` into ``out`` (rows split into ``ranges``, threads if given)."""
-    median_rows = kernel()
+                 ranges: list[tuple[int, int]], executor=None, median_rows=None) -> None:
+    """Median of frame ``cur`` into ``out`` (rows split into ``ranges``, threads if given;
+    ``median_rows``: the `kernel`, when the caller holds it)."""
+    median_rows = median_rows or kernel()
     if executor is None or len(ranges) == 1:
         for r0, r1 in ranges:
             median_rows(prev, cur, nxt, out, r0, r1)

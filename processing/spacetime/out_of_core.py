@@ -5,7 +5,8 @@ the frames a … b − 1 as an array: a numpy array, a ``zarr.Array`` (a session
 `IndexedFrames` over selected frames of a session.
 
 * `detect_surface_chunked` streams the frames through one `SurfaceDetector`, reading
-  ``chunk_frames`` at a time: memory is a few frames plus one chunk, whatever T is.
+  ``chunk_frames`` at a time, the next chunk on a thread while one is detected: memory is a
+  few frames plus two chunks, whatever T is.
 Both run the detector of ``params.mode`` (`make_detector`: the edge detector or the peak
 detector of `processing.spacetime.peak`).
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -84,14 +86,24 @@ def detect_surface_chunked(source, params: DetectionParams | None = None, *,
     total = source.shape[0]
     detector = make_detector(source.shape[1:], source.dtype, params, workers=workers,
                              laser_field=laser_field)
+    starts = list(range(0, total, chunk_frames))
+    # The next chunk is read (and decompressed) on a thread while this one is detected.
+    reader = ThreadPoolExecutor(1, "read-frames")
     try:
-        for start in range(0, total, chunk_frames):
-            for frame in np.asarray(source[start:min(start + chunk_frames, total)]):
+        pending = reader.submit(_read, source, 0, min(chunk_frames, total))
+        for index, start in enumerate(starts):
+            frames = pending.result()
+            if index + 1 < len(starts):
+                following = starts[index + 1]
+                pending = reader.submit(_read, source, following,
+                                        min(following + chunk_frames, total))
+            for frame in frames:
                 detector.push(frame)
             if progress is not None:
                 progress(min(start + chunk_frames, total), total)
         _, result = detector.finish()
     finally:
+        reader.shutdown(wait=True, cancel_futures=True)
         detector.close()
     return result
 
