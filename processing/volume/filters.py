@@ -57,6 +57,24 @@ def obstructed_range(dark: np.ndarray, pixels: int, params: VolumeParams,
     return first, last
 
 
+def check_reference(frame: np.ndarray, t: int, params: VolumeParams,
+                    name: str = "the sweep") -> None:
+    """Refuse a reference frame that shows the object: a dark region (below
+    ``threshold_fraction`` of the sheet's level) enclosed by lit liquid, of at least
+    ``min_region_px`` pixels. (Reference frames are found relative to the frame with the
+    fewest dark pixels; when every sheet hits the object, the least obstructed ones would be
+    taken and the object silently cut.)"""
+    frame = np.asarray(frame, np.float32)
+    level = np.percentile(frame[::4, ::4], 95)
+    lit = frame >= params.threshold_fraction * level
+    enclosed = ndimage.binary_fill_holes(lit) & ~lit
+    dark = int(enclosed.sum())
+    if dark >= max(1, params.min_region_px):
+        raise VolumeError(f"{name}: no reference frames — frame {t}, the least obstructed "
+                          f"on its side, shows the object ({dark} dark px inside the lit "
+                          "sheet): the object fills the sweep (sweep past it on both sides)")
+
+
 @dataclass(frozen=True)
 class References:
     """The median-filtered reference sheets before and after the object, and where the

@@ -174,8 +174,10 @@ def reconstruct_volume(frames, calibration: ScannerCalibration,
         report(0.1 * a / total, "finding the reference sheets")
         _, dark[a:b] = filters.frame_levels(_read(frames, a, b), params.threshold_fraction)
     first, last = filters.obstructed_range(dark, height * width, params, name)
-    refs = filters.make_references(_read(frames, first - 1, first)[0],
-                                   _read(frames, last + 1, last + 2)[0], first, last, params)
+    before, after = _read(frames, first - 1, first)[0], _read(frames, last + 1, last + 2)[0]
+    filters.check_reference(before, first - 1, params, name)
+    filters.check_reference(after, last + 1, params, name)
+    refs = filters.make_references(before, after, first, last, params)
     stages["reference"] = time.perf_counter() - clock
 
     # 1–2. segmentation and small regions, block by block
