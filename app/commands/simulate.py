@@ -35,11 +35,21 @@ from processing.rig.target import TARGET_KINDS, CalibrationTarget
 
 GALVO_RANGE_DEG = (-10.0, 10.0)
 #: Target orientations of a volume-mode calibration. The volume sheets enter from the side
-#: (+x) at a few degrees to the plate's faces at 0° and 180°: at 0° they would reach the
-#: camera-facing face from behind (the plate's own shadow hides the line). Turned by 20°
-#: clockwise (340°, 160°), each face meets the sheets from the camera's side at about 25°, so
-#: the line sweeps across it.
-VOLUME_CALIBRATION_ORIENTATIONS = "340,160"
+#: (+x), nearly parallel to the plate's faces at 0° and 180°, which they would reach from
+#: behind (the plate's own shadow hides the line). Turned clockwise by 20° and 40°, the front
+#: face (340°, 320°) and the back face (160°, 140°) meet the sheets from the camera's side,
+#: and each plate crosses a sheet along one vertical line, at one x: with one plate per side
+#: (340°, 160°) a sheet's tilt in x is never observed and the sheet model interpolates it
+#: between the front and back sheets (triangulation 0.17 mm RMS off the rig truth at
+#: 320×240). Two plates per side see the same sheets at two x 5–20 mm apart, which
+#: determines the tilt (0.025 mm). Steeper plates (300°, 120°) see more sheets but their
+#: foreshortened dots are located 4× worse (0.08 mm); every pixel's ray still runs through a
+#: front and a back plate (`scanner_fit.MIN_RAY_EXTENT_FRACTION`).
+VOLUME_CALIBRATION_ORIENTATIONS = "340,320,160,140"
+#: Exposure of a volume-mode calibration: turned far from the camera the plate catches less
+#: of the room light; 20 ms keeps its dot contrast above the detector's 8 % floor, the sheet
+#: frames (the glowing sheet seen face-on) stay below 60 % of full scale.
+VOLUME_CALIBRATION_EXPOSURE_S = 0.02
 TURNTABLE_SPEED_DEG_PER_S = 360.0
 
 
@@ -211,6 +221,8 @@ def simulate_calibration(args: argparse.Namespace) -> int:
                        target=CalibrationTarget(kind=args.target))
     params: dict[str, Any] = {"sheets": args.sheets, "sheet_count": args.sheet_count,
                               "angles_rad": angles}
+    if args.mode == "volume":
+        params["exposure_s"] = VOLUME_CALIBRATION_EXPOSURE_S
     if args.sheet_range:
         try:
             first, last = (int(v) for v in args.sheet_range.split(","))

@@ -48,6 +48,13 @@ SUBPIX_WINDOW = (5, 5)
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
 MAX_SATURATED_SHEET_FRACTION = 0.02   # a sheet image with more pixels at full scale is unused
 MIN_SHEETS = 4                        # the sheet model needs at least this many sheets
+#: A pixel's ray is kept only where its target points span at least this fraction of the
+#: calibrated volume's depth: a line through points close together in depth (a pixel that
+#: sees only the front plates of a volume-mode calibration, 340° and 320°, 8–20 mm apart) is
+#: extrapolated across the whole volume — measured on the virtual rig: 0.13–0.28 mm RMS off
+#: the true ray against 0.02 mm where the points span the volume. At 0° and 180° every pixel
+#: seeing both faces spans the whole depth, so surface-mode calibrations are unaffected.
+MIN_RAY_EXTENT_FRACTION = 0.5
 
 
 @dataclass
@@ -219,11 +226,15 @@ def fit_rays(orientations: Sequence[OrientationDetections]) -> RayFit:
         warnings.append("every orientation shows the same face: the calibrated volume is thin; "
                         "add 180°")
     maps = [o.target_map for o in orientations]
-    rays = fit_pixel_rays(maps)
+    volume = calibrated_volume(maps)
+    depth = float(volume[1, 2] - volume[0, 2])
+    rays = fit_pixel_rays(maps, min_extent_mm=max(5.0, MIN_RAY_EXTENT_FRACTION * depth))
     if not rays.calibrated.any():
-        raise CalibrationError("no pixel sees the target at two orientations: the grids do "
-                               "not overlap in the image; centre the target on the turntable")
-    return RayFit(rays, calibrated_volume(maps), warnings)
+        raise CalibrationError("no pixel sees the target at two orientations far enough apart "
+                               f"in depth (≥ {100 * MIN_RAY_EXTENT_FRACTION:.0f} % of the "
+                               f"calibrated {depth:.0f} mm): the grids do not overlap in the "
+                               "image; centre the target on the turntable")
+    return RayFit(rays, volume, warnings)
 
 
 # --- 4. sheet curves ---------------------------------------------------------------------------
