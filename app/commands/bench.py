@@ -50,6 +50,9 @@ def register(subparsers) -> None:
     detect.add_argument("--store", type=Path, default=None, metavar="DIR",
                         help="with --out-of-core: Zarr store to write (default: a temporary "
                              "folder, removed afterwards)")
+    detect.add_argument("--reuse-store", action="store_true",
+                        help="with --store: detect from the sweep this benchmark wrote there "
+                             "before (same --frames and --resolution) instead of writing it")
     detect.add_argument("--no-reference", action="store_true",
                         help="skip the reference implementation")
     detect.add_argument("--workers", type=int, default=None, help="threads (default: CPUs)")
@@ -95,6 +98,8 @@ def bench_detect(args: argparse.Namespace) -> int:
     width, height = parse_resolution(args.resolution or default)
     if args.dask and not args.out_of_core:
         raise CommandError("--dask needs --out-of-core")
+    if args.reuse_store and args.store is None:
+        raise CommandError("--reuse-store needs --store DIR")
     import os
 
     from processing.spacetime import median_jit
@@ -179,12 +184,23 @@ def _bench_out_of_core(args, width: int, height: int) -> dict:
     try:
         truth = true_depth((height, width), args.frames)
         started = time.perf_counter()
-        array = zarr.create_array(store=str(store), shape=(args.frames, height, width),
-                                  chunks=(1, height, width), dtype="uint16", overwrite=True)
-        for t, frame in enumerate(iter_frames(truth, args.frames)):
-            array[t] = frame
-        write_s = time.perf_counter() - started
-        array = zarr.open_array(str(store), mode="r")
+        if args.reuse_store:
+            write_s = None
+        else:
+            array = zarr.create_array(store=str(store), shape=(args.frames, height, width),
+                                      chunks=(1, height, width), dtype="uint16",
+                                      overwrite=True)
+            for t, frame in enumerate(iter_frames(truth, args.frames)):
+                array[t] = frame
+            write_s = time.perf_counter() - started
+        try:
+            array = zarr.open_array(str(store), mode="r")
+        except Exception as exc:  # noqa: BLE001 - zarr raises several kinds
+            raise CommandError(f"--store {store}: not a readable Zarr array ({exc})") from None
+        if tuple(array.shape) != (args.frames, height, width) or array.dtype != np.uint16:
+            raise CommandError(f"--store {store}: holds {array.shape} {array.dtype}, expected "
+                               f"({args.frames}, {height}, {width}) uint16 (written by this "
+                               "benchmark with the same --frames and --resolution)")
         params = DetectionParams()
         reset = _peak_rss_reset()
         before = _peak_rss_mb()

@@ -44,6 +44,20 @@ def _newton_kernel():
         return _compiled["kernel"]
 
 
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the compiled fast path; seconds taken (0 without
+    numba). The studio calls this on a background thread at start."""
+    import time
+
+    started = time.perf_counter()
+    kernel = _newton_kernel()
+    if kernel is None:
+        return 0.0
+    kernel(np.zeros((4, 1, 1)), np.zeros(1), np.zeros((1, 3)), np.ones((1, 3)), np.zeros(3),
+           np.ones(3), True, 1.0, 1.0, 1.0, np.empty((1, 3)), np.empty(1, bool), 0, 1)
+    return time.perf_counter() - started
+
+
 def _binomial_powers(p: np.ndarray, d: np.ndarray, degree: int) -> list[np.ndarray]:
     """Coefficients (ascending in s) of (p + s d)^k for k = 0…degree, each ``(k + 1, N)``."""
     powers = [np.ones((1, len(p)))]

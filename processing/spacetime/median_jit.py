@@ -88,28 +88,27 @@ def warm_up(dtypes=WARM_DTYPES) -> float:
     from processing.spacetime._detection_kernels import frame_candidates
 
     g = np.zeros((3, 3), np.float32)
-    for dtype in dtypes:
-        frame = np.zeros((3, 3), dtype)
-        median_rows(frame, frame, frame, np.empty_like(frame), 0, 3)
-        frame_candidates(g, g, g, frame, np.float32(-1.0), 0.0, 0.5, 1.0, 0.0,
-                         np.zeros((1, 1, 2), np.float32), False, np.empty(9, np.int64),
-                         np.empty(9), np.empty((3, 3), bool), np.empty((3, 3), bool), 0, 3)
+    try:
+        for dtype in dtypes:
+            frame = np.zeros((3, 3), dtype)
+            median_rows(frame, frame, frame, np.empty_like(frame), 0, 3)
+            frame_candidates(g, g, g, frame, np.float32(-1.0), 0.0, 0.5, 1.0, 0.0,
+                             np.zeros((1, 1, 2), np.float32), False, np.empty(9, np.int64),
+                             np.empty(9), np.empty((3, 3), bool), np.empty((3, 3), bool), 0, 3)
+    except Exception:   # noqa: BLE001 - a failed compile only costs speed; say why
+        log.exception("compiling the median kernels failed; detection uses numpy")
+        with _lock:
+            _state["kernel"], _state["error"] = None, "compile failed"
+        return 0.0
     seconds = time.perf_counter() - started
-    log.info("compiled median ready for %s in %.2f s",
+    log.debug("compiled median ready for %s in %.2f s",
              ", ".join(np.dtype(d).name for d in dtypes), seconds)
     return seconds
 
 
 def warm_up_in_background(dtypes=WARM_DTYPES) -> threading.Thread:
     """Start `warm_up` on a daemon thread (the studio calls this at start) and return it."""
-    def run():
-        try:
-            warm_up(dtypes)
-        except Exception:   # noqa: BLE001 - a failed compile only costs speed; say why
-            log.exception("compiling the median kernels failed; detection uses numpy")
-            with _lock:
-                _state["kernel"], _state["error"] = None, "compile failed"
-
-    thread = threading.Thread(target=run, name="median-jit-warm-up", daemon=True)
+    thread = threading.Thread(target=warm_up, args=(dtypes,), name="median-jit-warm-up",
+                              daemon=True)
     thread.start()
     return thread
