@@ -104,18 +104,25 @@ def bench_detect(args: argparse.Namespace) -> int:
 
     from processing.spacetime import median_jit
 
+    saved = os.environ.get("LTSTUDIO_MEDIAN")
     if args.backend == "numpy":
         os.environ["LTSTUDIO_MEDIAN"] = "numpy"
-    # Compile or load the kernels before any timing (the studio does it at start).
-    warm_up_s = median_jit.warm_up((np.uint16,))
-    if args.streaming:
-        data = _bench_streaming(args, width, height)
-    elif args.out_of_core:
-        data = _bench_out_of_core(args, width, height)
-    else:
-        data = _bench_batch(args, width, height)
-    data.update(backend="compiled" if median_jit.available() else "numpy",
-                kernel_warm_up_s=warm_up_s)
+    try:
+        # Compile or load the kernels before any timing (the studio does it at start).
+        warm_up_s = median_jit.warm_up((np.uint16,))
+        if args.streaming:
+            data = _bench_streaming(args, width, height)
+        elif args.out_of_core:
+            data = _bench_out_of_core(args, width, height)
+        else:
+            data = _bench_batch(args, width, height)
+        data.update(backend="compiled" if median_jit.available() else "numpy",
+                    kernel_warm_up_s=warm_up_s)
+    finally:
+        if saved is None:
+            os.environ.pop("LTSTUDIO_MEDIAN", None)
+        else:
+            os.environ["LTSTUDIO_MEDIAN"] = saved
     emit(data, args.json, _text)
     return 0 if data.get("same_surface", True) else 1
 
