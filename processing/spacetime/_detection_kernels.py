@@ -25,8 +25,8 @@ def frame_candidates(g_prev, g_mid, g_next, frame, theta_t, theta_u, cos_limit, 
     count = start
     half = np.float32(0.5)
     for v in range(r0, r1):
+        raw[v, :] = False
         for u in range(width):
-            raw[v, u] = False
             g = g_mid[v, u]
             if not g < theta_t:
                 continue
@@ -54,11 +54,14 @@ def frame_candidates(g_prev, g_mid, g_next, frame, theta_t, theta_u, cos_limit, 
                 fu, fv = np.float64(field[v, u, 0]), np.float64(field[v, u, 1])
                 if np.isfinite(fu) and np.isfinite(fv):
                     eu, ev = fu, fv
-            norm = math.hypot(du, dv)
-            along = abs(eu * du + ev * dv)
-            raw[v, u] = du <= theta_u and norm > 0 and along >= cos_limit * norm - 1e-12 * norm
-    for v in range(r0, r1):
-        for u in range(width):
-            passing[v, u] = raw[v, u] or (u > 0 and raw[v, u - 1]) \
-                or (u < width - 1 and raw[v, u + 1])
+            if du <= theta_u:                   # the angle only where it can matter
+                norm = math.hypot(du, dv)
+                along = abs(eu * du + ev * dv)
+                raw[v, u] = norm > 0 and along >= cos_limit * norm - 1e-12 * norm
+    for v in range(r0, r1):                     # dilation by one pixel along u
+        passing[v, 0] = raw[v, 0]
+        for u in range(1, width):
+            passing[v, u] = raw[v, u] | raw[v, u - 1]
+        for u in range(width - 1):
+            passing[v, u] = passing[v, u] | raw[v, u + 1]
     return count - start
