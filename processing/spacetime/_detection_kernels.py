@@ -65,3 +65,26 @@ def frame_candidates(g_prev, g_mid, g_next, frame, theta_t, theta_u, cos_limit, 
         for u in range(width - 1):
             passing[v, u] = passing[v, u] | raw[v, u + 1]
     return count - start
+
+
+@numba.njit(nogil=True, cache=True)
+def watch_relight(median, mid, run, relit_frames, never, depth, relit_flat):
+    """`SurfaceDetector._watch_relight` in one pass: a pixel brighter than its level ``mid``
+    counts up ``run`` (else 0); at ``relit_frames`` its depth is withdrawn (NaN), its level
+    set to ``never`` and its count to 0. Returns how many, their flat indices in
+    ``relit_flat`` in row-major order."""
+    height, width = median.shape
+    count = 0
+    for v in range(height):
+        for u in range(width):
+            if median[v, u] > mid[v, u]:
+                run[v, u] += 1
+                if run[v, u] >= relit_frames:
+                    depth[v, u] = np.nan
+                    mid[v, u] = never
+                    run[v, u] = 0
+                    relit_flat[count] = v * width + u
+                    count += 1
+            else:
+                run[v, u] = 0
+    return count

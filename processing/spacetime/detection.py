@@ -200,6 +200,7 @@ class SurfaceDetector:
         self._prefiltered = False
         self._compiled = _compiled_candidates() if self.params.blur_sigma <= 0 else None
         self._scratch = None
+        self._relit_buffer = None
         self._threads = default_workers() if workers is None else max(1, int(workers))
         self._pool = ThreadPoolExecutor(self._threads, "detect") \
             if self._compiled is not None and self._threads > 1 and shape[0] >= 64 else None
@@ -240,6 +241,18 @@ class SurfaceDetector:
         Every kept edge is at least 4 frames old here (kept at frame j when median frame
         j + 3 arrived), so its own transition is over.
         """
+        if self._compiled is not None:
+            from processing.spacetime._detection_kernels import watch_relight
+
+            if self._relit_buffer is None:
+                self._relit_buffer = np.empty(median.size, np.int64)
+            count = watch_relight(median, self._mid, self._run, self.params.relit_frames,
+                                  self._never, self._depth, self._relit_buffer)
+            if count:
+                v, u = np.divmod(self._relit_buffer[:count], self.shape[1])
+                self._revoked.append((v, u))
+                self.revoked_total += count
+            return
         bright = np.greater(median, self._mid, out=self._bright)
         np.add(self._run, 1, out=self._run, where=bright)
         np.multiply(self._run, bright, out=self._run)             # run = (run + 1) · bright

@@ -65,3 +65,19 @@ def test_streaming_detector_releases_its_threads():
         detector.push(frame)
     detector.finish()
     assert detector._pool is None
+
+
+def test_relit_pixels_are_withdrawn_alike(monkeypatch):
+    """Pixels that light up again after their edge (a shadow boundary): withdrawn points."""
+    stack, _ = synthetic_stack((64, 80), 40, kind="plane")
+    stack[28:, 20:50, 30:60] = stack[0, 20:50, 30:60]          # bright again from frame 28
+    params = DetectionParams(relit_frames=3)
+    detector = SurfaceDetector(stack.shape[1:], stack.dtype, params)
+    for frame in stack:
+        detector.push(frame)
+    _, streamed = detector.finish()
+    assert detector.revoked_total > 0
+    compiled, numpy_only = _both(stack, params, monkeypatch)
+    reference = detect_surface_reference(stack, params)
+    for result in (compiled, numpy_only, reference):
+        assert np.array_equal(streamed.depth_raw, result.depth_raw, equal_nan=True)
