@@ -356,10 +356,11 @@ class FrameTriangulator:
         t = np.asarray(t, dtype=np.float64)
         if t.shape != self.shape:
             raise CalibrationError(f"t has shape {t.shape}, the calibration is {self.shape}")
-        t_flat = t.reshape(-1)[self.pixels]
+        every = len(self.pixels) == t.size           # every pixel calibrated: in order
+        t_flat = np.ascontiguousarray(t.reshape(-1)) if every else t.reshape(-1)[self.pixels]
         if self.compiled and _newton_kernel() is not None:
             points = self._compiled_points(t_flat)
-            if len(self.pixels) == t.size:          # every pixel calibrated: in order
+            if every:
                 return points.reshape(*self.shape, 3)
             out = np.full((t.size, 3), np.nan)
             out[self.pixels] = points
