@@ -69,9 +69,17 @@ def test_a_volume_calibration_is_captured_and_fitted_against_the_rig_truth(volum
     assert "(330, 25, 0)" in calibration.metadata["laser_direction"]   # the side projector
     from processing.calibration.evaluation import ground_truth_report
     truth = ground_truth_report(calibration, attributes["ground_truth"])
-    assert truth["ray_error_mm"] < 0.05
-    assert truth["triangulation_error_mm"] < 0.3
-    assert truth["triangulated_fraction"] > 0.9
+    # the default orientations (two plates per side) observe each sheet's tilt: with one per
+    # side (340°, 160°) the triangulation was 0.17 mm RMS off the rig truth, p95 0.31 mm
+    assert calibration.metadata["orientations_deg"] == pytest.approx([340, 320, 160, 140])
+    assert truth["ray_error_mm"] < 0.03
+    assert truth["triangulation_error_mm"] < 0.045
+    assert truth["triangulation_error_p95_mm"] < 0.08
+    assert truth["triangulated_fraction"] > 0.95
+    # no ray is extrapolated from two front (or two back) plates a few mm apart in depth:
+    # those were up to 1.2 mm off the true ray
+    assert truth["ray_error_max_mm"] < 0.1
+    assert calibration.rays.calibrated.sum() > 10000
 
 
 class _Calibration:
