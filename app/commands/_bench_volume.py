@@ -109,8 +109,11 @@ def bench_scene(u: int, v: int, t: int):
     """The synthetic calibration, the object's signed distance and its inclusions."""
     from processing.volume.synthetic import rounded_box, synthetic_volume_calibration
 
+    # the camera stands back in proportion to the sweep's depth, so that the near sheets'
+    # magnification stays ≤ ~6 % and the object inside the frame
     calibration = synthetic_volume_calibration(u, v, t, pixel_mm=PIXEL_MM,
-                                               sheet_step_mm=PIXEL_MM)
+                                               sheet_step_mm=PIXEL_MM,
+                                               distance_mm=max(400.0, 8.0 * t * PIXEL_MM))
     half = [f * n * PIXEL_MM for f, n in zip(BOX_FRACTION, (u, v, t))]
     # shifted towards the laser (+x, image right) so the shadows have room on the left
     centre = (0.03 * u * PIXEL_MM, 0.0, 0.0)

@@ -85,6 +85,9 @@ class References:
     first: int
     last: int
     lit: np.ndarray           # (V, U) bool
+    #: I / reference inside the object (ambient light, long-pass leak, dark current: the
+    #: object is not black); the grey occupancy runs from the reference (0) to it (1)
+    object_ratio: float = 0.0
 
     def at(self, t: np.ndarray) -> np.ndarray:
         """Reference images of frames ``t``, interpolated linearly in t, ``(len(t), V, U)``."""
@@ -105,6 +108,23 @@ def make_references(before: np.ndarray, after: np.ndarray, first: int, last: int
     return References(filtered[0], filtered[1], first, last, lit)
 
 
+def object_ratio(blocks, refs: References, params: VolumeParams) -> float:
+    """The median of I / reference over the pixels that are clearly object (below half the
+    segmentation threshold) in ``blocks`` — ``(frames (t, V, U), t)`` pairs —, or 0 when
+    there are none. A half-covered pixel is then (1 + ratio) / 2 of the reference, not 1/2:
+    without this the 0.5 isosurface lies inside the object (by ~0.1 px on the virtual rig)."""
+    samples = []
+    for block, t in blocks:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.asarray(block, np.float32) / refs.at(t)
+        ratio = ratio[:, refs.lit]
+        samples.append(ratio[np.isfinite(ratio) & (ratio < 0.5 * params.threshold_fraction)])
+    values = np.concatenate(samples) if samples else np.zeros(0)
+    if len(values) < max(1, params.min_region_px):
+        return 0.0
+    return float(np.clip(np.median(values), 0.0, 0.5 * params.threshold_fraction))
+
+
 def _invert_small(mask: np.ndarray, min_px: int) -> np.ndarray:
     """``mask`` with its slice-wise 4-connected regions smaller than ``min_px`` removed."""
     labels, count = ndimage.label(mask, structure=_SLICE_FOUR)
@@ -123,9 +143,11 @@ def segment_block(block: np.ndarray, t: np.ndarray, refs: References,
     block = np.asarray(block, np.float32)
     ref = refs.at(t)
     with np.errstate(divide="ignore", invalid="ignore"):
-        grey = np.clip(1.0 - block / ref, 0.0, 1.0)
+        darkening = 1.0 - block / ref
+    raw = darkening > (1.0 - params.threshold_fraction)     # I < threshold · ref
+    raw[:, ~refs.lit] = False
+    grey = np.clip(darkening / (1.0 - refs.object_ratio), 0.0, 1.0)
     grey[:, ~refs.lit] = 0.0
-    raw = grey > (1.0 - params.threshold_fraction)          # I < threshold · ref
     filtered = raw
     if params.min_region_px > 1:
         filtered = _invert_small(filtered, params.min_region_px)

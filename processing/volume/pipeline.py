@@ -19,7 +19,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
@@ -178,6 +178,9 @@ def reconstruct_volume(frames, calibration: ScannerCalibration,
     filters.check_reference(before, first - 1, params, name)
     filters.check_reference(after, last + 1, params, name)
     refs = filters.make_references(before, after, first, last, params)
+    middle = np.unique(np.linspace(first, last, 5).round().astype(int))
+    refs = replace(refs, object_ratio=filters.object_ratio(
+        ((_read(frames, t, t + 1), np.array([t])) for t in middle), refs, params))
     stages["reference"] = time.perf_counter() - clock
 
     # 1–2. segmentation and small regions, block by block
