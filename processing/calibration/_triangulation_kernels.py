@@ -1,8 +1,9 @@
 """Compiled per-pixel fast path of `FrameTriangulator` (numba; used when it is installed).
 
 The arithmetic is the numpy path's, operation for operation (Horner in t, Newton from the
-linear root, the same acceptance test), so both give the same points; pixels the fast path
-does not accept are left to the numpy closed form, as in `solve_ray_polynomials`.
+linear root, the same acceptance test after two and after four steps), so both give the same
+points; pixels the fast path does not accept are left to the numpy closed form, as in
+`solve_ray_polynomials`.
 """
 import numba
 import numpy as np
@@ -35,10 +36,18 @@ def newton_frame(table, t_flat, origin, direction, lo, hi, has_volume, scale, sc
             s -= value / ((3 * c3 * s + 2 * c2) * s + c1)
         value = ((c3 * s + c2) * s + c1) * s + c0
         size = abs(c0) + abs(c1) * scale + abs(c2) * scale2 + abs(c3) * scale3
-        ok = np.isfinite(s) and abs(value) <= 1e-10 * size and abs(s) <= 2 * scale
-        for axis in range(3):
-            x = origin[p, axis] + s * direction[p, axis]
-            points[p, axis] = x
-            if has_volume and not (x >= lo[axis] and x <= hi[axis]):
-                ok = False
+        for attempt in range(2):        # two more steps where two were not enough
+            if attempt:
+                for _ in range(2):
+                    value = ((c3 * s + c2) * s + c1) * s + c0
+                    s -= value / ((3 * c3 * s + 2 * c2) * s + c1)
+                value = ((c3 * s + c2) * s + c1) * s + c0
+            ok = np.isfinite(s) and abs(value) <= 1e-10 * size and abs(s) <= 2 * scale
+            for axis in range(3):
+                x = origin[p, axis] + s * direction[p, axis]
+                points[p, axis] = x
+                if has_volume and not (x >= lo[axis] and x <= hi[axis]):
+                    ok = False
+            if ok:
+                break
         accepted[p] = ok

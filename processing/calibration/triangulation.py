@@ -244,9 +244,9 @@ def solve_ray_polynomials(poly: np.ndarray, origin: np.ndarray, direction: np.nd
     """Points ``(N, 3)`` where each ray's polynomial ``poly`` ``(4, N)`` vanishes in ``volume``.
 
     Fast path: Newton from the linear term's root (the sheets are nearly planar, so this is
-    the physical root) converges in a few steps for almost every ray; rays where it does not
-    converge or leaves the volume get every real root in closed form (`real_cubic_roots`),
-    and the one inside the volume nearest the origin.
+    the physical root) converges in two steps for almost every ray, in two more for most of
+    the others; rays where it does not converge or leaves the volume get every real root in
+    closed form (`real_cubic_roots`), and the one inside the volume nearest the origin.
     """
     c0, c1, c2, c3 = poly
     with np.errstate(all="ignore"):
@@ -262,6 +262,21 @@ def solve_ray_polynomials(poly: np.ndarray, origin: np.ndarray, direction: np.nd
     if volume is not None:
         done &= ((points >= volume[0]) & (points <= volume[1])).all(axis=1)
     rest = np.flatnonzero(~done)
+    if len(rest):   # two more Newton steps where two were not enough (stronger curvature)
+        c0, c1, c2, c3 = poly[:, rest]
+        s_more = s[rest]
+        with np.errstate(all="ignore"):
+            for _ in range(2):
+                value = ((c3 * s_more + c2) * s_more + c1) * s_more + c0
+                s_more -= value / ((3 * c3 * s_more + 2 * c2) * s_more + c1)
+            value = ((c3 * s_more + c2) * s_more + c1) * s_more + c0
+            more = origin[rest] + s_more[:, None] * direction[rest]
+            good = np.isfinite(s_more) & (np.abs(value) <= 1e-10 * size[rest]) \
+                & (np.abs(s_more) <= 2 * scale)
+        if volume is not None:
+            good &= ((more >= volume[0]) & (more <= volume[1])).all(axis=1)
+        points[rest[good]] = more[good]
+        rest = rest[~good]
     if len(rest):
         points[rest] = _closed_form_points(poly[:, rest], origin[rest], direction[rest],
                                            volume, scale)
