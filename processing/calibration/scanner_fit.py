@@ -287,8 +287,8 @@ def fit_sheets(orientations: Sequence[OrientationDetections],
                captures: Sequence[OrientationCaptures]) -> SheetFit:
     """The sheet model through every curve's world points (`sheets.select_sheet_model`).
 
-    The order in x is limited by the number of distinct target planes. A sheet seen at one
-    orientation only is no problem: the model joins the sheets in t.
+    The order in x is limited by the number of distinct target planes any one sheet was seen
+    on. A sheet seen at one orientation only is no problem: the model joins the sheets in t.
 
     Raises
     ------
@@ -308,8 +308,16 @@ def fit_sheets(orientations: Sequence[OrientationDetections],
                                f"(need ≥ {MIN_SHEETS}; {reasons})")
     points = np.concatenate([p for _, p in all_points])
     t_values = np.concatenate([np.full(len(p), t) for t, p in all_points])
-    planes = len({round(math.degrees(o.angle_rad) % 360.0, 3) for o in orientations
-                  if o.curve_world})
+    # A sheet's profile in x is determined to degree k − 1 by the k target planes it was seen
+    # on: count them per sheet (in volume mode each plate meets a sheet in one vertical line,
+    # and a sheet crosses two of the four plates, so x² and x³ terms would bend freely between
+    # them — measured: cubic-t3 chosen by the held-out sheets, 0.39 mm off the true end sheets)
+    planes_of: dict[float, set[float]] = {}
+    for o in orientations:
+        for t, p in o.curve_world.items():
+            if len(p):
+                planes_of.setdefault(t, set()).add(round(math.degrees(o.angle_rad) % 360.0, 3))
+    planes = max(len(v) for v in planes_of.values())
     model, report = select_sheet_model(points, t_values, max_x_degree=max(planes - 1, 1))
     return SheetFit(model, report, seen, [])
 
