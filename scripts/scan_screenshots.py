@@ -50,6 +50,7 @@ def main(out: Path) -> int:
     out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="scan-shots-"))
     os.environ["LTSTUDIO_SESSIONS_DIR"] = str(work / "sessions")     # not the user's folder
+    os.environ["XDG_CONFIG_HOME"] = str(work / "config")             # nor their settings
     data = tomllib.loads(VIRTUAL_PROFILE.read_text())
     data["camera"].update(width=WIDTH, height=HEIGHT)
     data["sheet_projector"].update(sheet_count=SHEETS)
@@ -75,6 +76,8 @@ def main(out: Path) -> int:
         window.grab().save(str(out / name), "PNG")
         print(out / name)
 
+    tab.object_page.mode_combo.setCurrentText("surface")
+    tab.object_page.object_combo.setCurrentText("sphere")
     shot("1-object.png")
     tab.go_to(1)
     tab.orientations_page.orientations_edit.setText("0, 120, 240")

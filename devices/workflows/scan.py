@@ -439,7 +439,8 @@ class ScanWorkflow(WorkflowModel):
         self._recon_job = None
         self.result = result
         self._set_state(ScanState.RESULT)
-        self._say(f"{result.summary()} — written to {', '.join(map(str, result.written))}")
+        self._say(f"reconstructed {Path(result.session).name}: written to "
+                  f"{', '.join(p.name for p in result.written)} in {result.written[0].parent}")
         self.result_ready.emit(result)
 
     def export(self, path: str | Path) -> None:

@@ -122,8 +122,8 @@ class ResultPage(QWidget):
         column = QVBoxLayout(self)
         column.addWidget(self.caption)
         column.addLayout(buttons)
-        column.addWidget(self.previews, 1)
-        column.addWidget(self.view_box, 2)
+        column.addWidget(self.previews, 2)
+        column.addWidget(self.view_box, 3)
         self.show3d_button.clicked.connect(self.ensure_view)
         self._enable()
 

@@ -237,6 +237,9 @@ class ScanTab(WorkflowTab):
         orient.sheets_spin.setValue(settings.sheets)
         for widget in (obj.mode_combo, orient.orientations_edit, orient.sheets_spin):
             widget.blockSignals(False)
+        count = len(settings.orientations_deg)
+        orient.summary.setText(f"{count} orientation(s) × {settings.sheets} sheets = "
+                               f"{count * settings.sheets} frames, recorded as one session")
 
     def _refresh_sweep(self) -> None:
         self.scan_page.refresh(self.model.sweep_view, len(self.model.settings.orientations_deg))
