@@ -193,3 +193,29 @@ def test_the_volume_is_rendered_with_its_isosurface_and_orthogonal_slices(qtbot,
     image = page.view3d.screenshot(return_img=True)
     assert image.reshape(-1, image.shape[-1]).std(axis=0).max() > 10   # not a blank view
     assert page.view_label.text().startswith("volume: isosurface")
+
+
+def test_the_tab_keeps_its_settings(qtbot, make_studio):
+    from widgets.scan.tab import ScanTab
+
+    first = make_studio(connect=False)
+    tab = first.findChild(ScanTab)
+    tab.object_page.mode_combo.setCurrentText("volume")
+    tab.object_page.object_combo.setCurrentText("torus")
+    tab.object_page.size_spin.setValue(25.0)
+    tab.orientations_page.orientations_edit.setText("30, 90")
+    tab.orientations_page.sheets_spin.setValue(64)
+    tab.orientations_page.voxel_spin.setValue(0.2)
+    tab.reconstruction_page.params_panel.n_min.setValue(77)
+    first.close()
+    again = make_studio(connect=False).findChild(ScanTab)
+    assert again.object_page.mode_combo.currentText() == "volume"
+    assert again.object_page.object_combo.currentText() == "torus"
+    assert again.object_page.size_spin.value() == 25.0
+    # restored, then shown as the model took it: a volume scan sweeps one orientation
+    assert again.orientations_page.orientations_edit.text() == "30"
+    assert (again.orientations_page.sheets_spin.value(), again.orientations_page.voxel_spin.value(),
+            again.reconstruction_page.params_panel.n_min.value()) == (64, 0.2, 77)
+    settings = again.model.settings            # restored into the model (volume: one angle)
+    assert (settings.mode, settings.orientations_deg, settings.sheets, settings.params.n_min) \
+        == ("volume", (30.0,), 64, 77)

@@ -16,7 +16,8 @@ from PySide6.QtCore import QSettings, QTimer
 from PySide6.QtWidgets import (QButtonGroup, QFileDialog, QHBoxLayout, QPushButton,
                                QStackedWidget, QVBoxLayout, QWidget)
 
-from devices.workflows.scan import ScanState, ScanWorkflow, parse_orientations
+from devices.workflows.scan import ScanState, ScanWorkflow
+from devices.workflows.scan_settings import parse_orientations
 from devices.workflows.scan_results import ScanError
 from widgets.common.jobs import on_gui_thread
 from widgets.common.layout import wrapped

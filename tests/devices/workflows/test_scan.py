@@ -17,7 +17,8 @@ from app.cli import main
 from devices.manager import DeviceManager
 from devices.profile import load_profile
 from devices.workflows.jobs import ThreadJobs
-from devices.workflows.scan import ScanState, ScanWorkflow, parse_orientations
+from devices.workflows.scan import ScanState, ScanWorkflow
+from devices.workflows.scan_settings import parse_orientations
 from devices.workflows.scan_results import ScanError, result_files
 from devices.workflows.studio import StudioState
 from processing.io.session import open_session
@@ -140,13 +141,29 @@ def test_reopened_scans_reconstruct_again_with_other_parameters(scanned, tmp_pat
     assert model.update_settings(params=DetectionParams())
 
 
-def test_a_cancelled_reconstruction_writes_nothing(scanned, tmp_path):
+def test_a_cancelled_reconstruction_writes_nothing(scanned, tmp_path, monkeypatch):
+    import threading
+
+    import devices.workflows.scan as scan_module
+
     rig, calib, first, _ = scanned
     model = rig.model
     out = tmp_path / "results"
+    # the job's first cancel point waits for the test's cancel (a busy machine may otherwise
+    # finish the reconstruction before the test asks)
+    asked, original = threading.Event(), scan_module.reconstruct_scan
+
+    def gated(*args, check, **options):
+        def first_waits():
+            asked.wait(30)
+            check()
+        return original(*args, check=first_waits, **options)
+
+    monkeypatch.setattr(scan_module, "reconstruct_scan", gated)
     assert model.update_settings(output_folder=str(out))
     assert model.reconstruct()
     model.cancel_reconstruction()
+    asked.set()
     rig.wait(lambda: model.state is not ScanState.RECONSTRUCTING)
     assert model.state is ScanState.RESULT and model.result is not None
     assert "cancelled: nothing was written" in rig.messages[-1][0]
