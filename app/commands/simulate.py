@@ -23,6 +23,7 @@ from app.commands._arguments import (add_subcommands, finish_command, parse_degr
 from app.commands.acquire import (_load_profile, build_spec, check_new_folder, open_acquisition,
                                   profile_mapping, result_text, run_acquisition)
 from devices.errors import ProfileError
+from devices.plans.calibration import calibration_defaults
 from devices.plans.library import dry_run, make_plan
 from devices.profile import parse_profile
 from devices.sim.camera import ROOM_LIGHT_SOURCE
@@ -34,22 +35,6 @@ from processing.rig.shapes import BUILTIN_SHAPES, ShapeError, read_mesh
 from processing.rig.target import TARGET_KINDS, CalibrationTarget
 
 GALVO_RANGE_DEG = (-10.0, 10.0)
-#: Target orientations of a volume-mode calibration. The volume sheets enter from the side
-#: (+x), nearly parallel to the plate's faces at 0° and 180°, which they would reach from
-#: behind (the plate's own shadow hides the line). Turned clockwise by 20° and 40°, the front
-#: face (340°, 320°) and the back face (160°, 140°) meet the sheets from the camera's side,
-#: and each plate crosses a sheet along one vertical line, at one x: with one plate per side
-#: (340°, 160°) a sheet's tilt in x is never observed and the sheet model interpolates it
-#: between the front and back sheets (triangulation 0.17 mm RMS off the rig truth at
-#: 320×240). Two plates per side see the same sheets at two x 5–20 mm apart, which
-#: determines the tilt (0.025 mm). Steeper plates (300°, 120°) see more sheets but their
-#: foreshortened dots are located 4× worse (0.08 mm); every pixel's ray still runs through a
-#: front and a back plate (`scanner_fit.MIN_RAY_EXTENT_FRACTION`).
-VOLUME_CALIBRATION_ORIENTATIONS = "340,320,160,140"
-#: Exposure of a volume-mode calibration: turned far from the camera the plate catches less
-#: of the room light; 20 ms keeps its dot contrast above the detector's 8 % floor, the sheet
-#: frames (the glowing sheet seen face-on) stay below 60 % of full scale.
-VOLUME_CALIBRATION_EXPOSURE_S = 0.02
 TURNTABLE_SPEED_DEG_PER_S = 360.0
 
 
@@ -81,8 +66,9 @@ def register(subparsers) -> None:
                        help="scan geometry to calibrate: the projector and liquid index of "
                             "surface or volume scans (the target is opaque in both)")
     calib.add_argument("--orientations", default=None, metavar="DEG,…",
-                       help="turntable angles of the target (default 0,180; volume mode "
-                            f"{VOLUME_CALIBRATION_ORIENTATIONS})")
+                       help="turntable angles of the target (default "
+                            f"{calibration_defaults('surface').orientations_text}; volume mode "
+                            f"{calibration_defaults('volume').orientations_text})")
     calib.add_argument("--sheets", type=int, default=12, help="sheets per orientation")
     calib.add_argument("--sheet-count", type=int, default=256,
                        help="sheets of a full sweep")
@@ -209,9 +195,8 @@ def simulate_calibration(args: argparse.Namespace) -> int:
     from processing.calibration.targets import definition_from_rig_target
 
     width, height = parse_resolution(args.resolution)
-    orientations = args.orientations or (VOLUME_CALIBRATION_ORIENTATIONS
-                                         if args.mode == "volume" else "0,180")
-    angles = parse_degrees(orientations, "--orientations")
+    defaults = calibration_defaults(args.mode)     # the wizard's, too
+    angles = parse_degrees(args.orientations or defaults.orientations_text, "--orientations")
     if not 1 <= args.sheets <= args.sheet_count:
         raise CommandError(f"--sheets must be within 1 … --sheet-count ({args.sheet_count}), "
                            f"got {args.sheets}")
@@ -220,9 +205,7 @@ def simulate_calibration(args: argparse.Namespace) -> int:
     setup = SceneSetup(rig=_load_rig(args.rig), seed=args.seed, mode=args.mode,
                        target=CalibrationTarget(kind=args.target))
     params: dict[str, Any] = {"sheets": args.sheets, "sheet_count": args.sheet_count,
-                              "angles_rad": angles}
-    if args.mode == "volume":
-        params["exposure_s"] = VOLUME_CALIBRATION_EXPOSURE_S
+                              "angles_rad": angles, **defaults.plan_params()}
     if args.sheet_range:
         try:
             first, last = (int(v) for v in args.sheet_range.split(","))

@@ -8,9 +8,14 @@ decides which sheets cross the target at each orientation, records the decision
 (``sheet_probe`` in the session's plan record) and spreads each orientation's calibration sheets
 over the range that crosses the target there, so none is wasted. The probe's frames stay in
 the session (roles ``probe-target`` / ``probe-sheet``), so a resumed run decides the same.
+
+The per-mode defaults of a calibration (`calibration_defaults`: the target's orientations and
+the exposure for surface and volume scans) live here too, the one definition the wizard and
+``ltstudio simulate calibration`` use.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from devices.plans.library import (PlanError, _angles, _optional_exposure, _positive_int,
@@ -20,6 +25,66 @@ from devices.plans.steps import (Capture, CaptureResult, Checkpoint, Decision, M
 
 PROBE_ROLES = {"probe-target": "target", "probe-sheet": "sheet"}
 SHEET_EDGES = ("falling", "rising")
+SCAN_MODES = ("surface", "volume")   # = processing.calibration.compatibility.MODES
+
+
+@dataclass(frozen=True)
+class CalibrationDefaults:
+    """What a calibration for one scan mode captures unless told otherwise."""
+
+    mode: str
+    orientations_deg: tuple[float, ...]     # turntable angles of the target
+    exposure_s: float | None                # None: the camera's own exposure
+
+    @property
+    def orientations_text(self) -> str:
+        """``"340,320,160,140"``: the orientations as the wizard and the CLI write them."""
+        return ",".join(f"{a:g}" for a in self.orientations_deg)
+
+    def plan_params(self) -> dict[str, Any]:
+        """The plan parameters the mode fixes: ``mode`` (recorded for the fit) and the
+        exposure when the mode has its own."""
+        params: dict[str, Any] = {"mode": self.mode}
+        if self.exposure_s is not None:
+            params["exposure_s"] = self.exposure_s
+        return params
+
+
+#: Surface mode: the plate faces the camera at 0° and its back at 180°; the sheets come
+#: through the front wall and reach both faces.
+#:
+#: Volume mode: the sheets enter from the side (+x), nearly parallel to the plate's faces at
+#: 0° and 180°, which they would reach from behind (the plate's own shadow hides the line).
+#: Turned clockwise by 20° and 40°, the front face (340°, 320°) and the back face (160°, 140°)
+#: meet the sheets from the camera's side, and each plate crosses a sheet along one vertical
+#: line, at one x: with one plate per side (340°, 160°) a sheet's tilt in x is never observed
+#: and the sheet model interpolates it between the front and back sheets (triangulation
+#: 0.17 mm RMS off the rig truth at 320×240). Two plates per side see the same sheets at two
+#: x 5–20 mm apart, which determines the tilt (0.025 mm). Steeper plates (300°, 120°) see more
+#: sheets but their foreshortened dots are located 4× worse (0.08 mm); every pixel's ray still
+#: runs through a front and a back plate (`scanner_fit.MIN_RAY_EXTENT_FRACTION`). Turned far
+#: from the camera the plate catches less of the room light: 20 ms keeps its dot contrast
+#: above the detector's 8 % floor, the sheet frames (the glowing sheet seen face-on) stay
+#: below 60 % of full scale.
+CALIBRATION_DEFAULTS = {
+    "surface": CalibrationDefaults("surface", (0.0, 180.0), None),
+    "volume": CalibrationDefaults("volume", (340.0, 320.0, 160.0, 140.0), 0.02),
+}
+
+
+def calibration_defaults(mode: str) -> CalibrationDefaults:
+    """The calibration defaults of scan ``mode`` ("surface" or "volume").
+
+    Raises
+    ------
+    PlanError
+        If ``mode`` is not a scan mode.
+    """
+    try:
+        return CALIBRATION_DEFAULTS[mode]
+    except (KeyError, TypeError):
+        raise PlanError(f"scan mode must be one of {', '.join(SCAN_MODES)}, got {mode!r}") \
+            from None
 
 
 def spread_sheets(first: int, last: int, sheets: int) -> list[int]:
@@ -87,7 +152,7 @@ def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[floa
                          target_light: str = "room", exposure_s: float | None = None,
                          first_sheet: int = 0, last_sheet: int | None = None,
                          probe_sheets: int = 0, target: dict[str, Any] | None = None,
-                         sheet_edge: str = "falling") -> Plan:
+                         sheet_edge: str = "falling", mode: str | None = None) -> Plan:
     """Captures for the scanner calibration (seed §3.4.2), per turntable angle: the target
     under ``target_light`` with the laser off, then ``sheets`` sheets spread evenly over
     ``first_sheet`` … ``last_sheet`` (default 0 … ``sheet_count`` − 1) with the light off and
@@ -97,7 +162,15 @@ def calibration_captures(*, sheets: int, sheet_count: int, angles_rad: list[floa
     range (``first_sheet``/``last_sheet`` must then be left at their defaults); it needs the
     ``target`` definition (`processing.calibration.targets.TargetDefinition.to_json`) and the
     ``sheet_edge`` (which way the glow ends on the target).
+
+    ``mode`` ("surface"/"volume", optional) is the scan geometry the captures calibrate: no
+    step depends on it, it is recorded in the session's plan so the fit stores it in the
+    calibration (`processing.calibration.compatibility.session_mode`) also on a bench, whose
+    camera settings do not say.
     """
+    if mode is not None and mode not in SCAN_MODES:
+        raise PlanError(f"parameter 'mode' must be one of {', '.join(SCAN_MODES)} or null, "
+                        f"got {mode!r}")
     sheets = _positive_int("sheets", sheets)
     sheet_count = _positive_int("sheet_count", sheet_count)
     if isinstance(probe_sheets, bool) or not isinstance(probe_sheets, int) or probe_sheets < 0:

@@ -4,8 +4,13 @@ Target → capture → fit → results → accept (save) or reject → validatio
 holds the wizard's state (`CalibrationState`), decides what each user action does in each
 state, and runs the long work through its `Jobs`:
 
-- *Mount target* (virtual rig) configures the rig's scene, then the live grid view streams the
-  camera (room light on, laser off) and finds the grid on the newest frame at a modest rate;
+- the *scan mode* (`choose_mode`: surface or volume scans) picks that mode's orientations and
+  exposure (`devices.plans.calibration.calibration_defaults`, the defaults of ``ltstudio
+  simulate calibration --mode``) and is recorded in the capture's plan (``mode``), so the fit
+  stores it in the calibration and every reader checks it;
+- *Mount target* (virtual rig) configures the rig's scene in the chosen mode, then the live
+  grid view streams the camera (room light on, laser off) and finds the grid on the newest
+  frame at a modest rate; on a bench it says what to set up for the mode;
 - *Capture* records the adaptive plan ``calibration_captures`` (probe → sheet range →
   captures, `devices.plans.calibration`) into a new session of the user's sessions folder —
   the very plan ``ltstudio simulate calibration`` runs; an interrupted capture resumes in the
@@ -25,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from devices.acquisition import Acquisition, AcquisitionError, resume_session, start_session
+from devices.plans.calibration import SCAN_MODES, calibration_defaults
 from devices.workflows.events import Signal
 from devices.workflows.jobs import Jobs
 from devices.workflows.model import WorkflowModel
@@ -67,7 +73,10 @@ class CaptureSettings:
     """What the user chose on the target page."""
 
     target_kind: str = "dots"
-    orientations_deg: list[float] = field(default_factory=lambda: [0.0, 180.0])
+    mode: str = "surface"            # the scan geometry calibrated (SCAN_MODES)
+    orientations_deg: list[float] = field(
+        default_factory=lambda: list(calibration_defaults("surface").orientations_deg))
+    exposure_s: float | None = None  # None: the camera's own exposure
     sheets: int = 12
     auto_range: bool = True          # probe which sheets cross the target first
     probe_sheets: int = 16
@@ -86,6 +95,18 @@ def parse_orientations(text: str) -> list[float]:
         raise WizardError("give at least two orientations, e.g. 0,180: viewing rays need the "
                           "target at two depths")
     return values
+
+
+def bench_setup_text(mode: str) -> str:
+    """What to set up by hand for a ``mode`` calibration on a bench (not the virtual rig)."""
+    if mode == "volume":
+        return ("Volume mode: set the projector up to enter through the tank's side wall and "
+                "fill the tank with the index-matched liquid; stand the target on the "
+                "turntable, centred, its printed face towards the camera (the live view shows "
+                "the grid it finds), then press Capture.")
+    return ("Surface mode: the projector enters through the tank's front wall, the tank holds "
+            "water; stand the target on the turntable, centred, its printed face towards the "
+            "camera (the live view shows the grid it finds), then press Capture.")
 
 
 def turntable_problem(frame_records: list[dict[str, Any]], angles_rad: list[float],
@@ -201,30 +222,57 @@ class CalibrationWorkflow(WorkflowModel):
             raise WizardError(f"connect the {', '.join(r.replace('_', ' ') for r in missing)} "
                               "first")
 
-    # step 1: mount and live grid -------------------------------------------------------------------
+    # step 1: scan mode, mount and live grid ---------------------------------------------------------
+    def choose_mode(self, mode: str) -> bool:
+        """Calibrate for ``mode`` scans ("surface"/"volume"): its default orientations and
+        exposure replace the settings' (`calibration_defaults`); a target the virtual rig
+        shows is mounted again in that mode's scene. False (with the reason) while busy."""
+        if mode not in SCAN_MODES:
+            self._fail(f"scan mode must be one of {', '.join(SCAN_MODES)}, not {mode!r}")
+            return False
+        if self.busy:
+            self._fail(f"the wizard is {self.state.value}: choose the mode when it is done")
+            return False
+        defaults = calibration_defaults(mode)
+        settings = self.settings
+        settings.mode = mode
+        settings.orientations_deg = list(defaults.orientations_deg)
+        settings.exposure_s = defaults.exposure_s
+        exposure = ("the camera's exposure" if defaults.exposure_s is None
+                    else f"{1000 * defaults.exposure_s:g} ms exposure")
+        self._say(f"{mode} mode: target at {defaults.orientations_text}°, {exposure}")
+        scene = self.studio.virtual_rig
+        if scene is not None and scene.setup().target is not None and \
+                scene.setup().mode != mode:
+            self.mount_target()                 # the live view shows the new mode's scene
+        return True
+
     def mount_target(self) -> None:
-        """Mount the chosen target (virtual rig), then show the live grid."""
+        """Mount the chosen target in the chosen mode's scene (virtual rig), then show the live
+        grid; on a bench, say what to set up for the mode."""
         if self.busy:
             return
         scene = self.studio.virtual_rig
+        mode = self.settings.mode
         if scene is None:
-            self._say("Mount the target by hand (the camera is not the virtual rig's); the live "
-                      "view shows the grid it finds, then press Capture.")
+            self._say(bench_setup_text(mode))
             self.start_live_grid()
             return
+        from processing.calibration.compatibility import MODE_GEOMETRY
         from processing.rig.target import CalibrationTarget
 
         kind = self.settings.target_kind
         previous = self.state
 
         def mount() -> str:
-            scene.configure(replace(scene.setup(), target=CalibrationTarget(kind=kind)))
+            scene.configure(replace(scene.setup(), target=CalibrationTarget(kind=kind),
+                                    mode=mode))
             return kind
 
         def mounted(kind: str) -> None:
             self._set_state(previous)
-            self._say(f"{kind} target mounted on the turntable: check the grid in the live "
-                      "view, then capture")
+            self._say(f"{kind} target mounted on the turntable, {mode} mode "
+                      f"({MODE_GEOMETRY[mode]}): check the grid in the live view, then capture")
             self.start_live_grid()
 
         self._set_state(CalibrationState.MOUNTING)
@@ -350,8 +398,11 @@ class CalibrationWorkflow(WorkflowModel):
             ",".join(str(a) for a in settings.orientations_deg))]
         target = self.target_definition()
         count = int(self._device("sheet_projector").sheet_count)
+        mode = calibration_defaults(settings.mode).mode          # a known mode (PlanError)
         params: dict[str, Any] = {"sheets": int(settings.sheets), "sheet_count": count,
-                                  "angles_rad": angles}
+                                  "angles_rad": angles, "mode": mode}
+        if settings.exposure_s is not None:
+            params["exposure_s"] = float(settings.exposure_s)
         if settings.auto_range:
             params.update(probe_sheets=int(settings.probe_sheets), target=target.to_json())
         else:
@@ -366,6 +417,7 @@ class CalibrationWorkflow(WorkflowModel):
         try:
             spec = self.capture_spec()
             target = self.target_definition()
+            self._scene_in_mode(spec["params"]["mode"])
             acquisition = start_session(spec, self.studio.session_profile(), kind="calibration",
                                         root=self.sessions_root,
                                         plan_extra={"target": target.to_json()},
@@ -380,6 +432,13 @@ class CalibrationWorkflow(WorkflowModel):
         probing = " (probing which sheets cross the target first)" if \
             self.settings.auto_range else ""
         return self._run_capture(acquisition, f"capturing into {acquisition.path}{probing}")
+
+    def _scene_in_mode(self, mode: str) -> None:
+        """The virtual rig's scene in ``mode`` before the session stores it (its profile's
+        camera settings), as mounting would leave it; what is mounted stays."""
+        scene = self.studio.virtual_rig
+        if scene is not None and scene.setup().mode != mode:
+            scene.configure(replace(scene.setup(), mode=mode))
 
     def resume_capture(self) -> PlanRun | None:
         """Continue the interrupted capture at its first unfinished step, in the same session."""
@@ -542,9 +601,14 @@ class CalibrationWorkflow(WorkflowModel):
         except WizardError as exc:
             self._fail(str(exc))
             return
-        from processing.calibration.compatibility import calibration_mismatch
+        from processing.calibration.compatibility import calibration_mismatch, calibration_mode
 
         calibration = self.fit.calibration
+        if calibration_mode(calibration) != "surface":
+            self._fail("the sphere validation is a surface scan: check a volume-mode "
+                       "calibration with a volume scan of a known object (Guided scan tab)",
+                       stage="validation")
+            return
         camera, projector = self._device("camera"), self._device("sheet_projector")
         height, width = camera.sensor_shape
         problem = calibration_mismatch(calibration, resolution=(width, height),
@@ -562,7 +626,8 @@ class CalibrationWorkflow(WorkflowModel):
             return
 
         def mount() -> None:
-            scene.configure(replace(scene.setup(), target=None, object="sphere", size_mm=size))
+            scene.configure(replace(scene.setup(), target=None, object="sphere", size_mm=size,
+                                    mode="surface"))
 
         self.jobs.submit(mount, name="Mount the sphere",
                          on_done=lambda _r: self._scan_sphere(calibration, size,

@@ -16,6 +16,9 @@ from processing.calibration.errors import CalibrationError
 
 
 MODES = ("surface", "volume")
+#: What each scan mode's geometry is on the bench (the wizard and the reports say it).
+MODE_GEOMETRY = {"surface": "projector through the front wall, water",
+                 "volume": "projector through the side wall, index-matched liquid"}
 
 
 class CalibrationMismatch(CalibrationError):

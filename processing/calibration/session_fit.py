@@ -14,6 +14,7 @@ from typing import Any
 
 from processing.calibration.calibration_file import save_calibration
 from processing.calibration.captures import SessionCaptures, load_session_captures
+from processing.calibration.compatibility import MODE_GEOMETRY
 from processing.calibration.errors import CalibrationError
 from processing.calibration.evaluation import ground_truth_report
 from processing.calibration.laser import laser_image_directions, projector_from_rig
@@ -105,6 +106,9 @@ def report_lines(report: Mapping[str, Any], *, emphasis: Callable[[str], str] | 
 
     two = len(report["orientations_deg"]) == 2
     lines = [line(f"calibration  {report['calibration']}")] if "calibration" in report else []
+    if report.get("mode") in MODE_GEOMETRY:      # reports without one predate the modes
+        lines.append(line("mode         ", f"{report['mode']}",
+                          f" scan ({MODE_GEOMETRY[report['mode']]})"))
     lines += [line("pixels       ", f"{report['pixels_calibrated']}", " calibrated"),
               line(f"ray fit      RMS {report['ray_rms_mm']:.4f} mm" +
                    ("  (0 with two orientations: a line through two points)" if two else "")),

@@ -115,7 +115,7 @@ def test_the_wizard_records_the_plan_simulate_calibration_runs(rig):
     assert spec == {"name": "calibration_captures",
                     "params": {"sheets": 12, "sheet_count": 256,
                                "angles_rad": [0.0, math.pi], "probe_sheets": 16,
-                               "target": target}}
+                               "target": target, "mode": "surface"}}
     del argparse
 
 
