@@ -90,12 +90,13 @@ def detect_surface_chunked(source, params: DetectionParams | None = None, *,
     # The next chunk is read (and decompressed) on a thread while this one is detected.
     reader = ThreadPoolExecutor(1, "read-frames")
     try:
-        pending = reader.submit(_read, source, 0, min(chunk_frames, total))
+        read = _read_frames if _is_zarr(source) else _read
+        pending = reader.submit(read, source, 0, min(chunk_frames, total))
         for index, start in enumerate(starts):
             frames = pending.result()
             if index + 1 < len(starts):
                 following = starts[index + 1]
-                pending = reader.submit(_read, source, following,
+                pending = reader.submit(read, source, following,
                                         min(following + chunk_frames, total))
             for frame in frames:
                 detector.push(frame)
@@ -258,6 +259,15 @@ def _compute_with(scheduler: str, workers: int):
 
 def _read(source, start: int, stop: int) -> np.ndarray:
     return np.asarray(source[start:stop])
+
+
+def _read_frames(source, start: int, stop: int) -> np.ndarray:
+    """Frames start … stop − 1 read one by one (a Zarr store of one chunk per frame decodes a
+    frame at a time with less overhead than a multi-chunk slice)."""
+    frames = np.empty((stop - start, *source.shape[1:]), source.dtype)
+    for index in range(start, stop):
+        frames[index - start] = source[index]
+    return frames
 
 
 def _is_zarr(source) -> bool:
