@@ -88,3 +88,14 @@ def watch_relight(median, mid, run, relit_frames, never, depth, relit_flat):
             else:
                 run[v, u] = 0
     return count
+
+
+@numba.njit(nogil=True, cache=True)
+def time_gradient(later, earlier, half, out):
+    """``out = float32(later) − float32(earlier)``, times float32 0.5 if ``half``: the g_t of
+    `SurfaceDetector._on_median` in one pass."""
+    height, width = later.shape
+    factor = np.float32(0.5) if half else np.float32(1.0)
+    for v in range(height):
+        for u in range(width):
+            out[v, u] = (np.float32(later[v, u]) - np.float32(earlier[v, u])) * factor

@@ -227,6 +227,12 @@ class SurfaceDetector:
             self._spatial.append((k, (blur_gradient(g_u, sigma), blur_gradient(g_v, sigma))))
         if k >= 1:
             f = dict(self._med)
+            if self._compiled is not None:
+                from processing.spacetime._detection_kernels import time_gradient
+
+                g_t = np.empty(self.shape, np.float32)
+                time_gradient(f[k], f[max(k - 2, 0)], k >= 2, g_t)
+                return self._on_gt(k - 1, g_t)
             if k - 1 == 0:
                 g_t = np.subtract(f[1], f[0], dtype=np.float32)
             else:   # as numpy.gradient: (f[k] − f[k−2]) / 2 in float32

@@ -85,7 +85,8 @@ def warm_up(dtypes=WARM_DTYPES) -> float:
     median_rows = kernel()
     if median_rows is None:
         return 0.0
-    from processing.spacetime._detection_kernels import frame_candidates, watch_relight
+    from processing.spacetime._detection_kernels import (frame_candidates, time_gradient,
+                                                         watch_relight)
 
     g = np.zeros((3, 3), np.float32)
     try:
@@ -97,6 +98,7 @@ def warm_up(dtypes=WARM_DTYPES) -> float:
                              np.empty(9), np.empty((3, 3), bool), np.empty((3, 3), bool), 0, 3)
             watch_relight(frame, frame.copy(), np.zeros((3, 3), np.uint8), 3,
                           np.iinfo(dtype).max, np.zeros((3, 3), np.float32), np.empty(9, np.int64))
+            time_gradient(frame, frame, True, np.empty((3, 3), np.float32))
     except Exception:   # noqa: BLE001 - a failed compile only costs speed; say why
         log.exception("compiling the median kernels failed; detection uses numpy")
         with _lock:
