@@ -97,6 +97,14 @@ def parse_orientations(text: str) -> list[float]:
     return values
 
 
+def defaults_summary(mode: str) -> str:
+    """``"target at 340,320,160,140°, 20 ms exposure"``: a mode's calibration defaults."""
+    defaults = calibration_defaults(mode)
+    exposure = ("the camera's exposure" if defaults.exposure_s is None
+                else f"{1000 * defaults.exposure_s:g} ms exposure")
+    return f"target at {defaults.orientations_text}°, {exposure}"
+
+
 def bench_setup_text(mode: str) -> str:
     """What to set up by hand for a ``mode`` calibration on a bench (not the virtual rig)."""
     if mode == "volume":
@@ -238,14 +246,24 @@ class CalibrationWorkflow(WorkflowModel):
         settings.mode = mode
         settings.orientations_deg = list(defaults.orientations_deg)
         settings.exposure_s = defaults.exposure_s
-        exposure = ("the camera's exposure" if defaults.exposure_s is None
-                    else f"{1000 * defaults.exposure_s:g} ms exposure")
-        self._say(f"{mode} mode: target at {defaults.orientations_text}°, {exposure}")
+        self._say(f"{mode} mode: {defaults_summary(mode)}")
         scene = self.studio.virtual_rig
         if scene is not None and scene.setup().target is not None and \
                 scene.setup().mode != mode:
             self.mount_target()                 # the live view shows the new mode's scene
         return True
+
+    def mode_text(self) -> str:
+        """What the target page says about the chosen mode: the virtual rig mounts the target
+        in that mode's scene, or (a bench) what to set up by hand."""
+        from processing.calibration.compatibility import MODE_GEOMETRY
+
+        mode = self.settings.mode
+        defaults_text = f"defaults: {defaults_summary(mode)}"
+        if self.studio.virtual_rig is None:
+            return f"{bench_setup_text(mode)} ({defaults_text})"
+        return (f"{mode.capitalize()} mode ({MODE_GEOMETRY[mode]}): Mount target puts the "
+                f"target in the virtual rig's {mode}-mode tank ({defaults_text}).")
 
     def mount_target(self) -> None:
         """Mount the chosen target in the chosen mode's scene (virtual rig), then show the live

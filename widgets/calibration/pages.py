@@ -12,19 +12,34 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout
                                QHBoxLayout, QLabel, QLineEdit, QPushButton, QSizePolicy,
                                QSpinBox, QTabWidget, QVBoxLayout, QWidget)
 
+from devices.plans.calibration import SCAN_MODES
 from devices.workflows.calibration import TARGET_KINDS
 from widgets.common.layout import wrapped
 from widgets.spacetime.live_view import LiveImageView
 
 
 class TargetPage(QGroupBox):
-    """1 · Target: kind, orientations, sheets, the sheet range (by probe or by hand)."""
+    """1 · Target: scan mode, kind, orientations, exposure, sheets, the sheet range (by probe
+    or by hand)."""
 
     def __init__(self, probe_sheets: int):
         super().__init__("1 · Target")
+        self.mode_combo = QComboBox()
+        self.mode_combo.addItems(SCAN_MODES)
+        self.mode_combo.setToolTip("the scans this calibration is for: surface (projector "
+                                   "through the front wall, water) or volume (projector "
+                                   "through the side wall, index-matched liquid)")
+        self.mode_label = wrapped()
         self.target_combo = QComboBox()
         self.target_combo.addItems(TARGET_KINDS)
         self.orientations_edit = QLineEdit("0,180")
+        self.exposure_spin = QDoubleSpinBox()
+        self.exposure_spin.setRange(0.0, 10000.0)
+        self.exposure_spin.setDecimals(1)
+        self.exposure_spin.setSuffix(" ms")
+        self.exposure_spin.setSpecialValueText("the camera's")      # 0: not set by the plan
+        self.exposure_spin.setToolTip("exposure of the calibration frames; the camera's own "
+                                      "setting at the minimum")
         self.sheets_spin = QSpinBox()
         self.sheets_spin.setRange(4, 256)
         self.sheets_spin.setValue(12)
@@ -49,8 +64,11 @@ class TargetPage(QGroupBox):
                             "probe (or give the range by hand).", rich=True)
         form = QFormLayout(self)
         form.addRow(help_text)
+        form.addRow("Scan mode:", self.mode_combo)
+        form.addRow("", self.mode_label)
         form.addRow("Target:", self.target_combo)
         form.addRow("Orientations (°):", self.orientations_edit)
+        form.addRow("Exposure:", self.exposure_spin)
         form.addRow("Sheets:", self.sheets_spin)
         sheets_range = QHBoxLayout()
         sheets_range.addWidget(self.first_sheet_spin)

@@ -16,6 +16,7 @@ import numpy as np
 from PySide6.QtCore import QSettings, Qt, QTimer, Signal
 from PySide6.QtWidgets import QFileDialog, QLabel, QStackedWidget, QVBoxLayout, QWidget
 
+from devices.plans.calibration import SCAN_MODES
 from devices.workflows.calibration import (BUSY, TARGET_KINDS, CalibrationState,
                                            CalibrationWorkflow, WizardError, parse_orientations)
 from widgets.calibration.pages import CapturePage, ResultsPage, TargetPage, ValidationPage
@@ -75,6 +76,7 @@ class CalibrationTab(WorkflowTab):
         layout.addWidget(self.status)
         self._connect_pages()
         self._connect_model()
+        self._show_mode_settings()
         self.stack.currentChanged.connect(self._show_step)
         self._show_step(0)
         self._overlay_timer = QTimer(self)
@@ -88,6 +90,7 @@ class CalibrationTab(WorkflowTab):
     def _connect_pages(self) -> None:
         target, capture = self.target_page, self.capture_page
         results, validation = self.results_page, self.validation_page
+        target.mode_combo.currentTextChanged.connect(self.choose_mode)
         target.mount_button.clicked.connect(self.mount_target)
         target.to_capture_button.clicked.connect(lambda: self.stack.setCurrentIndex(1))
         target.refit_button.clicked.connect(self._choose_session)
@@ -124,12 +127,30 @@ class CalibrationTab(WorkflowTab):
         page, settings = self.target_page, self.model.settings
         settings.target_kind = page.target_combo.currentText()
         settings.orientations_deg = parse_orientations(page.orientations_edit.text())
+        exposure_ms = page.exposure_spin.value()
+        settings.exposure_s = exposure_ms / 1000.0 if exposure_ms > 0 else None
         settings.sheets = page.sheets_spin.value()
         settings.auto_range = page.auto_range_check.isChecked()
         settings.first_sheet = page.first_sheet_spin.value()
         settings.last_sheet = page.last_sheet_spin.value()
 
+    def _show_mode_settings(self) -> None:
+        """Show the model's mode, its orientations and exposure on the target page."""
+        page, settings = self.target_page, self.model.settings
+        page.mode_combo.blockSignals(True)
+        page.mode_combo.setCurrentText(settings.mode)
+        page.mode_combo.blockSignals(False)
+        page.orientations_edit.setText(",".join(f"{a:g}" for a in settings.orientations_deg))
+        page.exposure_spin.setValue(1000.0 * (settings.exposure_s or 0.0))
+        page.mode_label.setText(self.model.mode_text())
+
     # user actions ------------------------------------------------------------------------------
+    def choose_mode(self, mode: str) -> None:
+        """The scan mode chosen: the model takes its defaults (or refuses: the choice is
+        undone), the page shows them."""
+        self.model.choose_mode(mode)
+        self._show_mode_settings()
+
     def mount_target(self) -> None:
         self.model.settings.target_kind = self.target_page.target_combo.currentText()
         self.model.mount_target()
@@ -182,10 +203,14 @@ class CalibrationTab(WorkflowTab):
         capture.cancel_button.setEnabled(state is CalibrationState.CAPTURING)
         capture.resume_button.setEnabled(model.can_resume)
         self.target_page.mount_button.setEnabled(not busy)
+        self.target_page.mode_combo.setEnabled(not busy)
+        self.target_page.mode_label.setText(model.mode_text())     # a bench or the rig now
         self.target_page.refit_button.setEnabled(not busy)
         for button in (self.results_page.accept_button, self.results_page.reject_button,
                        self.results_page.to_validation_button):
             button.setEnabled(state in (CalibrationState.RESULTS, CalibrationState.SAVED))
+        if model.fit is not None and model.fit.calibration.metadata.get("mode") == "volume":
+            self.results_page.to_validation_button.setEnabled(False)
         self.validation_page.validate_button.setEnabled(
             model.fit is not None and not busy)
         if state is CalibrationState.INTERRUPTED:
@@ -242,6 +267,11 @@ class CalibrationTab(WorkflowTab):
         results = self.results_page
         results.show_residuals(ray_residual_image(fit.calibration.rays))
         results.show_per_sheet(fit.calibration.sheets.per_sheet_rms_mm)
+        mode = fit.calibration.metadata.get("mode", "surface")
+        results.setTitle(f"3 · Results: a {mode}-mode calibration")
+        validation = results.to_validation_button
+        validation.setToolTip("" if mode == "surface" else "the sphere validation is a surface "
+                              "scan: check a volume calibration with a volume scan (Guided scan)")
         results.results_label.setText("<br>".join(report_lines(
             report, escape=html.escape, emphasis=lambda s: f"<b>{s}</b>")))
         if results.plots.currentWidget() is results.volume_page:
@@ -271,6 +301,14 @@ class CalibrationTab(WorkflowTab):
         self.stack.setCurrentIndex(3)
         self.validation_done.emit(report)
 
+    def refresh_devices(self, role: str = "") -> None:
+        super().refresh_devices(role)
+        if hasattr(self, "target_page"):            # the base class asks before the body exists
+            virtual = self.context.studio.virtual_rig is not None
+            # a bench: the target is mounted by hand, the button only starts the live grid
+            self.target_page.mount_button.setText("Mount target" if virtual else "Live grid")
+            self.target_page.mode_label.setText(self.model.mode_text())
+
     # lifetime and settings -----------------------------------------------------------------------
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt)
         self._overlay_timer.stop()
@@ -280,8 +318,10 @@ class CalibrationTab(WorkflowTab):
 
     def save_settings(self, settings: QSettings) -> None:
         page = self.target_page
+        settings.setValue("mode", page.mode_combo.currentText())
         settings.setValue("target", page.target_combo.currentText())
         settings.setValue("orientations", page.orientations_edit.text())
+        settings.setValue("exposure_ms", page.exposure_spin.value())
         settings.setValue("sheets", page.sheets_spin.value())
         settings.setValue("first_sheet", page.first_sheet_spin.value())
         settings.setValue("last_sheet", page.last_sheet_spin.value())
@@ -291,10 +331,19 @@ class CalibrationTab(WorkflowTab):
 
     def restore_settings(self, settings: QSettings) -> None:
         page = self.target_page
+        mode = settings.value("mode", "surface")
+        self.choose_mode(mode if mode in SCAN_MODES else "surface")   # the mode's defaults …
         target = settings.value("target", "dots")
         if target in TARGET_KINDS:
             page.target_combo.setCurrentText(target)
-        page.orientations_edit.setText(str(settings.value("orientations", "0,180")))
+        # … unless the user's own were saved
+        page.orientations_edit.setText(str(settings.value("orientations",
+                                                          page.orientations_edit.text())))
+        try:
+            page.exposure_spin.setValue(float(settings.value("exposure_ms",
+                                                             page.exposure_spin.value())))
+        except (TypeError, ValueError):
+            pass                      # a hand-edited settings file: the mode's default stays
         page.sheets_spin.setValue(int(settings.value("sheets", 12)))
         page.first_sheet_spin.setValue(int(settings.value("first_sheet", 17)))
         page.last_sheet_spin.setValue(int(settings.value("last_sheet", 156)))
@@ -303,3 +352,7 @@ class CalibrationTab(WorkflowTab):
         page.auto_range_check.setChecked(str(settings.value("auto_sheet_range", True)).lower()
                                          in ("true", "1"))
         self.validation_page.sphere_spin.setValue(float(settings.value("sphere_mm", 40.0)))
+        try:
+            self._sync_settings()          # the model holds what the page shows
+        except WizardError:
+            pass                           # bad orientations are refused when capturing
