@@ -230,7 +230,7 @@ class CalibrationWorkflow(WorkflowModel):
             raise WizardError(f"connect the {', '.join(r.replace('_', ' ') for r in missing)} "
                               "first")
 
-    # step 1: scan mode, mount and live grid ---------------------------------------------------------
+    # step 1: scan mode, mount and live grid ----------------------------------------------------
     def choose_mode(self, mode: str) -> bool:
         """Calibrate for ``mode`` scans ("surface"/"volume"): its default orientations and
         exposure replace the settings' (`calibration_defaults`); a target the virtual rig

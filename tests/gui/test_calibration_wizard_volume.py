@@ -44,12 +44,12 @@ def test_the_mode_choice_drives_the_model_and_is_restored(qtbot, make_studio):
 
 def test_a_volume_mode_run_ends_on_results_that_name_the_mode(qtbot, make_studio,
                                                               small_rig_profile, tmp_path):
-    """Mode → mount → capture → results at 160 × 120, 5 sheets per orientation."""
+    """Mode → mount → capture → results at 160 × 120, 6 sheets per orientation."""
     tab = calibration_tab(make_studio(profile=small_rig_profile(160, 120), tab=0))
     page = tab.target_page
     assert "virtual rig" in page.mode_label.text()
     page.mode_combo.setCurrentText("volume")
-    page.sheets_spin.setValue(5)
+    page.sheets_spin.setValue(6)
     page.mount_button.click()
     qtbot.waitUntil(lambda: "mounted" in tab.status.text(), timeout=30000)
     assert "volume mode" in tab.status.text()

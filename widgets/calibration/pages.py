@@ -65,7 +65,7 @@ class TargetPage(QGroupBox):
         form = QFormLayout(self)
         form.addRow(help_text)
         form.addRow("Scan mode:", self.mode_combo)
-        form.addRow("", self.mode_label)
+        form.addRow(self.mode_label)          # spanning: a field-column label wraps too tall
         form.addRow("Target:", self.target_combo)
         form.addRow("Orientations (°):", self.orientations_edit)
         form.addRow("Exposure:", self.exposure_spin)

@@ -108,8 +108,9 @@ def test_a_volume_mode_run_gives_a_volume_calibration(small, tmp_path):
     assert calibration.metadata["orientations_deg"] == pytest.approx(VOLUME_ORIENTATIONS_DEG)
     assert "(330, 25, 0)" in calibration.metadata["laser_direction"]   # the side projector
     truth = model.report["ground_truth"]
-    # 160 × 120 (the command line's test: 320 × 240 within 0.03 / 0.045 mm)
-    assert truth["ray_error_mm"] < 0.1 and truth["triangulation_error_mm"] < 0.15, truth
+    # 160 × 120: 0.055 / 0.085 mm, the very figures `simulate calibration --mode volume
+    # --resolution 160x120 --sheets 6` + `calibrate scanner` give (320 × 240: < 0.03 / 0.045)
+    assert truth["ray_error_mm"] < 0.07 and truth["triangulation_error_mm"] < 0.1, truth
 
     out = tmp_path / "volume.npz"
     model.accept(out)
