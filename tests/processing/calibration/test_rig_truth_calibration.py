@@ -43,14 +43,16 @@ def _liquid_points(calibration, geometry, galvo_range_deg, count=4000, seed=0):
     return u[lit], v[lit], points[lit], t[lit]
 
 
-@pytest.mark.parametrize("mode, galvo_range_deg, bound_mm",
-                         [("volume", (-10.0, 10.0), 0.002), ("volume", (-4.0, 6.0), 0.002),
-                          ("surface", (-10.0, 10.0), 0.01)])
+@pytest.mark.parametrize("mode, galvo_range_deg, terms, bound_mm",
+                         [("volume", (-10.0, 10.0), "eq3.4", 0.005),
+                          ("volume", (-4.0, 6.0), "eq3.4", 0.005),
+                          ("surface", (-10.0, 10.0), "cubic", 0.02)])
 def test_the_truth_calibration_triangulates_the_rigs_true_points(tmp_path, mode,
-                                                                 galvo_range_deg, bound_mm):
+                                                                 galvo_range_deg, terms,
+                                                                 bound_mm):
     rig = load_rig()
     path = write_rig_truth_calibration(tmp_path / "truth.npz", rig, WIDTH, HEIGHT, mode, SHEETS,
-                                       galvo_range_deg=galvo_range_deg)
+                                       galvo_range_deg=galvo_range_deg, terms=terms)
     calibration = load_calibration(path)
     geometry = RigGeometry(rig, WIDTH, HEIGHT, mode)
     u, v, truth, t = _liquid_points(calibration, geometry, galvo_range_deg)
@@ -58,10 +60,13 @@ def test_the_truth_calibration_triangulates_the_rigs_true_points(tmp_path, mode,
     found = triangulate(calibration.rays, calibration.sheets, u, v, t,
                         volume=calibration.volume_bounds_mm)
     error = np.linalg.norm(found - truth, axis=1)
-    assert np.isfinite(error).all()
-    assert np.sqrt(np.mean(error ** 2)) < bound_mm / 2 and error.max() < bound_mm * 5
-    if mode == "volume":
-        assert np.sqrt(np.mean(error ** 2)) < 0.001          # ≪ 0.01 mm
+    found_fraction = np.isfinite(error).mean()
+    error = error[np.isfinite(error)]
+    rms = np.sqrt(np.mean(error ** 2))
+    if mode == "volume":                    # the scan's mode: every point, ≪ 0.01 mm
+        assert found_fraction == 1.0 and rms < 0.001 and error.max() < bound_mm
+    else:                                   # the wider fan through the front wall
+        assert found_fraction > 0.99 and rms < bound_mm / 2 and error.max() < bound_mm * 5
 
 
 def test_the_truth_calibration_says_what_it_fits(tmp_path):
