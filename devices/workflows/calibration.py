@@ -468,12 +468,19 @@ class CalibrationWorkflow(WorkflowModel):
         except (WizardError, AcquisitionError) as exc:
             self._fail(f"cannot resume {self.session}: {exc}", CalibrationState.INTERRUPTED)
             return None
+        from processing.calibration.compatibility import session_mode
+        from processing.io.session import open_session
+
         params = acquisition.spec.params
         self._angles_rad = [float(a) for a in params.get("angles_rad", [])]
+        attributes = open_session(acquisition.path).attributes
         if self.target is None:
             from processing.calibration.captures import session_target
-            from processing.io.session import open_session
-            self.target = session_target(open_session(acquisition.path).attributes)
+            self.target = session_target(attributes)
+        mode = session_mode(attributes)
+        if mode is not None:            # the session's mode, whatever was chosen since
+            self.settings.mode = mode
+            self._scene_in_mode(mode)
         done = len(acquisition.replay or ())
         return self._run_capture(acquisition, f"resuming {acquisition.path} after step {done}")
 

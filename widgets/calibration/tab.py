@@ -204,6 +204,10 @@ class CalibrationTab(WorkflowTab):
         capture.resume_button.setEnabled(model.can_resume)
         self.target_page.mount_button.setEnabled(not busy)
         self.target_page.mode_combo.setEnabled(not busy)
+        if self.target_page.mode_combo.currentText() != model.settings.mode:   # a resumed one's
+            self.target_page.mode_combo.blockSignals(True)
+            self.target_page.mode_combo.setCurrentText(model.settings.mode)
+            self.target_page.mode_combo.blockSignals(False)
         self.target_page.mode_label.setText(model.mode_text())     # a bench or the rig now
         self.target_page.refit_button.setEnabled(not busy)
         for button in (self.results_page.accept_button, self.results_page.reject_button,

@@ -149,3 +149,36 @@ def test_on_a_bench_the_wizard_says_what_to_set_up_and_records_the_mode(small, t
     model.choose_mode("surface")
     model.mount_target()
     assert "front wall" in messages[-1][0] and "water" in messages[-1][0]
+
+
+def test_another_mode_remounts_the_target_and_a_resume_keeps_the_sessions_mode(small, tmp_path):
+    studio, jobs = small
+    scene = studio.virtual_rig
+    model = CalibrationWorkflow(studio, jobs, sessions_root=str(tmp_path / "sessions"))
+    model.choose_mode("volume")
+    model.mount_target()
+    jobs.wait_until(lambda: model.state is CalibrationState.LIVE, TIMEOUT_S)
+    assert scene.setup().mode == "volume"
+    model.choose_mode("surface")                 # the live view shows the surface-mode tank
+    jobs.wait_until(lambda: scene.setup().mode == "surface"
+                    and model.state is CalibrationState.LIVE, TIMEOUT_S)
+    assert scene.setup().target.kind == "dots" and model.live_running
+    model.choose_mode("volume")
+    jobs.wait_until(lambda: scene.setup().mode == "volume"
+                    and model.state is CalibrationState.LIVE, TIMEOUT_S)
+    model.settings.sheets = 6
+    run = model.start_capture()
+    jobs.wait_until(lambda: run.latest_frame.get()[0] >= 3, TIMEOUT_S)       # in the probe
+    model.cancel_capture()
+    jobs.wait_until(lambda: model.state is CalibrationState.INTERRUPTED, TIMEOUT_S)
+    failures = record(model.failed)
+    assert model.choose_mode("surface")          # for a new capture …
+    jobs.wait_until(lambda: scene.setup().mode == "surface" and not model.busy, TIMEOUT_S)
+    assert model.state is CalibrationState.INTERRUPTED and model.can_resume
+    run = model.resume_capture()                 # … but the session goes on in its own mode
+    assert run is not None and not failures
+    assert model.settings.mode == "volume" and scene.setup().mode == "volume"
+    assert not model.choose_mode("surface") and "capturing" in failures[-1][1]
+    model.cancel_capture()
+    jobs.wait_until(lambda: model.state is CalibrationState.INTERRUPTED, TIMEOUT_S)
+    assert scene.setup().mode == "volume"
