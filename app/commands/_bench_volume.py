@@ -23,8 +23,10 @@ Linux) — dask workers' own peaks are added with ``--dask``; ``load_average`` i
 
 JSON keys: ``size`` {u, v, t}, ``stack_mvoxel``, ``stack_gb`` (uint16), ``out_of_core``,
 ``store``, ``write_seconds`` (the store, untimed), ``stage_seconds`` {reference, segmentation,
-shadows, horizontal, resampling, isosurface}, ``seconds`` (reconstruction), ``mvoxel_per_s``
-(stack voxels / seconds), ``peak_rss_mb``, ``rss_before_mb``, ``peak_is_of_reconstruction_only``,
+shadows, horizontal, resampling, isosurface}, ``seconds`` (reconstruction, wall clock),
+``mvoxel_per_s`` (stack voxels / seconds), ``cpu_seconds`` (the reconstruction's CPU time, this
+process and waited-for children: the figure a busy machine does not inflate; dask workers'
+not included), ``peak_rss_mb``, ``rss_before_mb``, ``peak_is_of_reconstruction_only``,
 ``worker_peak_rss_mb`` / ``total_peak_rss_mb`` (with ``--dask``), ``shape`` (z, y, x),
 ``voxel_mm``, ``downsample``, ``object_voxels``, ``mesh_triangles``, ``shadows``,
 ``accuracy`` {``surface_rms_mm``, ``surface_rms_voxels``, ``iou``}, ``load_average``, ``cpus``.
@@ -154,6 +156,15 @@ def _peak_rss_mb() -> float:
     return peak()
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process and its waited-for children."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def run_bench(u: int, v: int, t: int, *, out_of_core: bool = False, store: Path | None = None,
               downsample: int = 1, use_dask: bool = False, workers: int | None = None) -> dict:
     """The measurement (see the module docstring for the keys)."""
@@ -177,6 +188,7 @@ def run_bench(u: int, v: int, t: int, *, out_of_core: bool = False, store: Path 
         write_seconds = time.perf_counter() - clock
         reset = _peak_rss_reset()
         before = _peak_rss_mb()
+        cpu_before = _cpu_seconds()
         worker_mb = None
         if use_dask:
             from processing.spacetime.out_of_core import local_cluster
@@ -189,6 +201,7 @@ def run_bench(u: int, v: int, t: int, *, out_of_core: bool = False, store: Path 
             result = reconstruct_volume(frames, calibration, params, voxel_mm=PIXEL_MM,
                                         name="the bench")
         peak = _peak_rss_mb()
+        cpu = _cpu_seconds() - cpu_before
         load = os.getloadavg()
         accuracy = score(result, distance)
     finally:
@@ -200,6 +213,7 @@ def run_bench(u: int, v: int, t: int, *, out_of_core: bool = False, store: Path 
             "store": None if (store is None or temporary) else str(store),
             "write_seconds": write_seconds, "stage_seconds": result.stage_seconds,
             "seconds": result.seconds, "mvoxel_per_s": voxels / result.seconds / 1e6,
+            "cpu_seconds": cpu,
             "peak_rss_mb": peak, "rss_before_mb": before,
             "peak_is_of_reconstruction_only": reset, "shape": list(result.shape),
             "voxel_mm": result.voxel_mm, "downsample": downsample,
@@ -243,7 +257,8 @@ def _text(data: dict) -> str:
     accuracy = data["accuracy"]
     lines = [f"volume reconstruction {mode}: {size['u']}×{size['v']} px × {size['t']} sheets "
              f"({data['stack_mvoxel']:.0f} Mvoxel, {data['stack_gb']:.2f} GB uint16)",
-             f"  {data['seconds']:.1f} s ({data['mvoxel_per_s']:.1f} Mvoxel/s): {stages}",
+             f"  {data['seconds']:.1f} s ({data['mvoxel_per_s']:.1f} Mvoxel/s; CPU "
+             f"{data['cpu_seconds']:.1f} s): {stages}",
              f"  peak memory {data['peak_rss_mb']:.0f} MB"
              + (f" + dask workers {', '.join(f'{m:.0f}' for m in data['worker_peak_rss_mb'])}"
                 f" MB = {data['total_peak_rss_mb']:.0f} MB" if "worker_peak_rss_mb" in data

@@ -192,6 +192,11 @@ def volume_ground_truth(setup: SceneSetup, occupancy: np.ndarray, origin_mm, vox
     box = (slice(start[2], max(start[2], stop[2])), slice(start[1], max(start[1], stop[1])),
            slice(start[0], max(start[0], stop[0])))
     box_shape = solid[box].shape
+    # object voxels well outside the true solid: those outside the grown box are (the margin
+    # is ≥ 5 voxels), inside it only object voxels outside the true solid can be — the
+    # distance is evaluated for those alone (not for every object voxel: a mesh solid's
+    # signed distance costs microseconds a point)
+    candidates = solid.copy()
     if min(box_shape) == 0:
         iou = 0.0
     else:
@@ -199,15 +204,17 @@ def volume_ground_truth(setup: SceneSetup, occupancy: np.ndarray, origin_mm, vox
         truth = true_occupancy(setup, box_shape, box_origin, voxel_mm, angle_rad)
         union = int(np.count_nonzero(truth | solid[box]))
         iou = float(np.count_nonzero(truth & solid[box]) / union) if union else 0.0
-    # object voxels well outside the true solid
-    k, j, i = np.nonzero(solid)
+        candidates[box] &= ~truth
+    outside_box = solid.copy()
+    outside_box[box] = False
+    candidates &= ~outside_box
+    k, j, i = np.nonzero(candidates)
+    outside = int(np.count_nonzero(outside_box))
     if k.size:
         centres = np.stack([origin[0] + i * voxel_mm, origin[1] + j * voxel_mm,
                             origin[2] + k * voxel_mm], axis=-1)
-        outside = int(np.count_nonzero(true_signed_distance(setup, centres, angle_rad)
-                                       > OUTSIDE_VOXELS * voxel_mm))
-    else:
-        outside = 0
+        outside += int(np.count_nonzero(true_signed_distance(setup, centres, angle_rad)
+                                        > OUTSIDE_VOXELS * voxel_mm))
     distance = true_signed_distance(setup, vertices, angle_rad) if len(vertices) else np.empty(0)
     result: dict[str, Any] = {
         "surface_rms_mm": float(np.sqrt(np.mean(distance ** 2))) if distance.size else float("nan"),

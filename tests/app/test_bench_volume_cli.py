@@ -8,7 +8,7 @@ import zarr
 
 from app.cli import main
 
-KEYS = {"size", "stack_mvoxel", "stack_gb", "out_of_core", "store", "write_seconds",
+KEYS = {"size", "stack_mvoxel", "stack_gb", "out_of_core", "store", "write_seconds", "cpu_seconds",
         "stage_seconds", "seconds", "mvoxel_per_s", "peak_rss_mb", "rss_before_mb",
         "peak_is_of_reconstruction_only", "shape", "voxel_mm", "downsample", "object_voxels",
         "mesh_triangles", "shadows", "accuracy", "load_average", "cpus"}
