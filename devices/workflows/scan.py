@@ -151,6 +151,42 @@ class ScanWorkflow(WorkflowModel):
     def _calibration_changed(self, _current) -> None:       # any thread
         self.calibration_status.emit(*self.calibration_summary())
 
+    def load_volume_params(self, path: str | Path) -> bool:
+        """Use the volume parameters of the TOML file ``path`` (a ``[volume]`` table, as
+        ``reconstruct volume --params`` reads); False with the file's name and why when
+        refused (the parameters in use stay)."""
+        from processing.volume.params import VolumeError, load_volume_params
+
+        path = Path(path)
+        try:
+            params = load_volume_params(path)
+        except VolumeError as exc:
+            self._fail(f"volume parameters not loaded: {_one_line(exc)}", stage="parameters")
+            return False
+        if not self.update_settings(volume_params=params, volume_params_path=str(path)):
+            return False
+        self._say(f"volume parameters from {path}")
+        return True
+
+    def save_volume_params(self, path: str | Path) -> bool:
+        """Write the volume parameters in use (defaults: the shipped preset's) as the TOML
+        file ``path``, atomically; afterwards they are that file's. False with why."""
+        from processing.io.atomic import atomic_path
+        from processing.volume.params import VolumeParams, load_volume_params, to_toml
+
+        path = Path(path)
+        params = self.settings.volume_params or VolumeParams()
+        try:
+            with atomic_path(path) as temporary:
+                Path(temporary).write_text(to_toml(params), encoding="utf-8")
+                load_volume_params(temporary)     # reads back: what --params will take
+        except (OSError, ValueError) as exc:
+            self._fail(f"{path.name} not written: {_one_line(exc)}", stage="parameters")
+            return False
+        self.update_settings(volume_params=params, volume_params_path=str(path))
+        self._say(f"volume parameters saved as {path}")
+        return True
+
     # the scan ----------------------------------------------------------------------------------
     def start_scan(self) -> bool:
         """Mount the object (virtual rig), create the session and record every orientation
@@ -351,7 +387,7 @@ class ScanWorkflow(WorkflowModel):
             return reconstruct_scan(
                 reader, current.calibration, mode=settings.mode, params=settings.params,
                 volume_params=settings.volume_params, voxel_mm=settings.voxel_mm,
-                icp=settings.icp, out_folder=settings.output_folder or None,
+                icp=settings.icp, use_dask=settings.use_dask, out_folder=settings.output_folder or None,
                 calibration_name=f"the calibration {current.name}",
                 progress=control.progress, check=control.raise_if_cancelled)
 

@@ -127,10 +127,14 @@ def result_files(session: Path, mode: str, folder: Path | None) -> tuple[Path, .
 
 def reconstruct_scan(reader: SessionReader, calibration, *, mode: str, params,
                      volume_params: Any = None, voxel_mm: float = 0.1, icp: bool = False,
-                     out_folder: Path | None = None, calibration_name: str = "the calibration",
+                     use_dask: bool = False, out_folder: Path | None = None, calibration_name: str = "the calibration",
                      progress: Callable[[float | None, str], None] | None = None,
                      check: Callable[[], None] = lambda: None) -> ScanResult:
     """Reconstruct a scan session and write its result files (see `result_files`).
+
+    ``use_dask``: the surface detection or the volume segmentation runs on dask (a local
+    cluster of worker processes, as the commands' ``--dask``); ``check`` is then only
+    called between the stages.
 
     Raises
     ------
@@ -147,9 +151,10 @@ def reconstruct_scan(reader: SessionReader, calibration, *, mode: str, params,
     started = time.perf_counter()
     outputs = result_files(reader.path, mode, out_folder)
     if mode == "surface":
-        result = _surface(reader, calibration, params, icp, calibration_name, say, check)
+        result = _surface(reader, calibration, params, icp, calibration_name, say, check,
+                          use_dask)
     else:
-        result = _volume(reader, calibration, volume_params, voxel_mm, say, check)
+        result = _volume(reader, calibration, volume_params, voxel_mm, say, check, use_dask)
     result.seconds = time.perf_counter() - started
     check()                                  # cancelled: nothing is written
     say(None, "writing the result …")
@@ -158,7 +163,8 @@ def reconstruct_scan(reader: SessionReader, calibration, *, mode: str, params,
     return result
 
 
-def _surface(reader, calibration, params, icp, calibration_name, say, check) -> ScanResult:
+def _surface(reader, calibration, params, icp, calibration_name, say, check,
+             use_dask=False) -> ScanResult:
     from processing.mesh.session_surface import mesh_holes, reconstruct_session_surface
     from processing.mesh.surface import session_orientations
 
@@ -171,6 +177,7 @@ def _surface(reader, calibration, params, icp, calibration_name, say, check) -> 
 
     say(0.0, f"detecting the surface in {total} orientation(s) …")
     surface = reconstruct_session_surface(reader, calibration, params, icp=icp,
+                                          use_dask=use_dask,
                                           progress=orientation_done, check=check,
                                           calibration_name=calibration_name)
     holes = mesh_holes(surface.faces)
@@ -180,11 +187,13 @@ def _surface(reader, calibration, params, icp, calibration_name, say, check) -> 
                       orientations=len(surface.reconstruction.orientations))
 
 
-def _volume(reader, calibration, volume_params, voxel_mm, say, check) -> ScanResult:
+def _volume(reader, calibration, volume_params, voxel_mm, say, check,
+            use_dask=False) -> ScanResult:
     from processing.volume.pipeline import reconstruct_volume
 
     volume = reconstruct_volume(reader.frame_source(), calibration, volume_params,
-                                voxel_mm=voxel_mm, use_dask=False, progress=say, check=check)
+                                voxel_mm=voxel_mm, use_dask=use_dask, progress=say,
+                                check=check)
     if not volume.object_voxels:
         raise ScanError(f"{reader.path}: the volume holds no object voxel (is the object in "
                         "the calibrated volume, and the laser on?)")

@@ -20,7 +20,9 @@ class ScanSettings:
     sheets: int = 256
     params: DetectionParams = field(default_factory=DetectionParams)
     volume_params: Any = None                       # processing.volume params (None: defaults)
+    volume_params_path: str = ""                    # the file they came from ("" : defaults)
     voxel_mm: float = 0.1
+    use_dask: bool = False                          # detect / segment on dask worker processes
     icp: bool = False
     output_folder: str = ""                         # "" → beside the session
 

@@ -205,7 +205,7 @@ def test_the_tab_keeps_its_settings(qtbot, make_studio):
     tab.object_page.size_spin.setValue(25.0)
     tab.orientations_page.orientations_edit.setText("30, 90")
     tab.orientations_page.sheets_spin.setValue(64)
-    tab.orientations_page.voxel_spin.setValue(0.2)
+    tab.reconstruction_page.voxel_spin.setValue(0.2)
     tab.reconstruction_page.params_panel.n_min.setValue(77)
     first.close()
     again = make_studio(connect=False).findChild(ScanTab)
@@ -214,7 +214,7 @@ def test_the_tab_keeps_its_settings(qtbot, make_studio):
     assert again.object_page.size_spin.value() == 25.0
     # restored, then shown as the model took it: a volume scan sweeps one orientation
     assert again.orientations_page.orientations_edit.text() == "30"
-    assert (again.orientations_page.sheets_spin.value(), again.orientations_page.voxel_spin.value(),
+    assert (again.orientations_page.sheets_spin.value(), again.reconstruction_page.voxel_spin.value(),
             again.reconstruction_page.params_panel.n_min.value()) == (64, 0.2, 77)
     settings = again.model.settings            # restored into the model (volume: one angle)
     assert (settings.mode, settings.orientations_deg, settings.sheets, settings.params.n_min) \

@@ -1,6 +1,7 @@
 """The guided scan's result: 2D previews (pyqtgraph), the model in 3D (pyvistaqt), export.
 
-The previews need no OpenGL window: a surface scan's merged mesh as three orthographic
+The previews and the 3D view are two tabs of the page's body (each gets the page's whole
+height; "Show in 3D" turns to the 3D tab). The previews need no OpenGL window: a surface scan's merged mesh as three orthographic
 projections with its open boundary in red, a volume's occupancy as three orthogonal slices.
 The VTK view is created on first use ("Show in 3D", or when a result arrives with it open);
 its whole scene — actors, mappers, colours — is built in a job (`build_scene`), so the GUI
@@ -12,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtWidgets import (QFileDialog, QGroupBox, QHBoxLayout, QPushButton, QVBoxLayout,
-                               QWidget)
+from PySide6.QtWidgets import (QFileDialog, QGroupBox, QHBoxLayout, QPushButton, QTabWidget,
+                               QVBoxLayout, QWidget)
 
 from widgets.common.layout import wrapped
 
@@ -115,15 +116,17 @@ class ResultPage(QWidget):
         for button in (self.show3d_button, self.export_mesh_button, self.export_volume_button):
             buttons.addWidget(button)
         buttons.addStretch(1)
-        self.view_box = QGroupBox("3D")
+        self.view_box = QGroupBox()            # the tab says "3D"
         self._view_column = QVBoxLayout(self.view_box)
         self.view_label = wrapped("press Show in 3D (the 3D view starts on first use)")
         self._view_column.addWidget(self.view_label)
+        self.views = QTabWidget()             # 2D previews | 3D: the 3D view gets the room
+        self.views.addTab(self.previews, "Previews (2D)")
+        self.views.addTab(self.view_box, "3D")
         column = QVBoxLayout(self)
         column.addWidget(self.caption)
         column.addLayout(buttons)
-        column.addWidget(self.previews, 2)
-        column.addWidget(self.view_box, 3)
+        column.addWidget(self.views, 1)
         self.show3d_button.clicked.connect(self.ensure_view)
         self._enable()
 
@@ -184,6 +187,7 @@ class ResultPage(QWidget):
             self.view3d = QtInteractor(auto_update=False)
             self.view3d.setMinimumSize(200, 120)
             self._view_column.addWidget(self.view3d, 1)
+        self.views.setCurrentWidget(self.view_box)
         self._build()
 
     def _build(self) -> None:

@@ -7,8 +7,9 @@ stack with the space-time viewer's linked views.
 """
 from __future__ import annotations
 
-from PySide6.QtWidgets import (QCheckBox, QGroupBox, QHBoxLayout, QLabel, QProgressBar,
-                               QPushButton, QScrollArea, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QCheckBox, QDoubleSpinBox, QFileDialog, QFormLayout, QGroupBox,
+                               QHBoxLayout, QLabel, QLineEdit, QProgressBar, QPushButton,
+                               QScrollArea, QVBoxLayout, QWidget)
 
 from widgets.common.layout import wrapped
 from widgets.spacetime.params_panel import DetectionParamsPanel
@@ -79,8 +80,13 @@ class ScanPage(QWidget):
             f"{snapshot.points} surface points so far")
 
 
+VOLUME_PARAMS_FILTER = "Volume parameters (*.toml)"
+
+
 class ReconstructionPage(QWidget):
-    """Step 5: the reconstruction's parameters, progress, Cancel and Reconstruct again."""
+    """Step 5: the reconstruction's parameters (detection for surface scans; the volume
+    parameter file, voxel size for volume scans; dask for both), progress, Cancel and
+    Reconstruct again."""
 
     def __init__(self, parent: QWidget | None = None):
         super().__init__(parent)
@@ -92,9 +98,31 @@ class ReconstructionPage(QWidget):
         self.again_button = QPushButton("Reconstruct again")
         self.status_label = wrapped("the reconstruction starts when the scan is complete, or "
                                     "open a recorded scan")
-        self.volume_label = wrapped("Volume scans: the seed's parameters "
-                                    "(resources/presets/volume/default.toml) and the voxel "
-                                    "size of step 2.")
+        self.dask_check = QCheckBox("use dask (worker processes)")
+        self.dask_check.setToolTip("detect (surface) or segment (volume) on a local cluster "
+                                   "of worker processes, as the commands' --dask")
+        self.volume_params_edit = QLineEdit()
+        self.volume_params_edit.setReadOnly(True)
+        self.volume_params_edit.setPlaceholderText("the seed's parameters "
+                                                   "(resources/presets/volume/default.toml)")
+        self.load_volume_button = QPushButton("Load…")
+        self.save_volume_button = QPushButton("Save…")
+        self.voxel_spin = QDoubleSpinBox()
+        self.voxel_spin.setDecimals(3)
+        self.voxel_spin.setRange(0.01, 5.0)
+        self.voxel_spin.setValue(0.1)
+        self.voxel_spin.setSuffix(" mm")
+        self.volume_box = QGroupBox("Volume (volume scans)")
+        volume_form = QFormLayout(self.volume_box)
+        file_row = QHBoxLayout()
+        file_row.addWidget(self.volume_params_edit, 1)
+        file_row.addWidget(self.load_volume_button)
+        file_row.addWidget(self.save_volume_button)
+        volume_form.addRow("Parameters:", file_row)
+        volume_form.addRow("Voxel:", self.voxel_spin)
+        self.volume_label = wrapped("A [volume] TOML file as `ltstudio reconstruct volume "
+                                    "--params` reads; Save… writes the parameters in use.")
+        volume_form.addRow(self.volume_label)
         row = QHBoxLayout()
         row.addWidget(self.progress_bar, 1)
         row.addWidget(self.cancel_button)
@@ -105,9 +133,10 @@ class ReconstructionPage(QWidget):
         box_column.addWidget(self.status_label)
         params = QWidget()
         params_column = QVBoxLayout(params)
+        params_column.addWidget(self.volume_box)
         params_column.addWidget(self.params_panel)
         params_column.addWidget(self.icp_check)
-        params_column.addWidget(self.volume_label)
+        params_column.addWidget(self.dask_check)
         params_column.addStretch(1)
         scroll = QScrollArea()             # the parameters never force the window taller
         scroll.setWidgetResizable(True)
@@ -115,3 +144,19 @@ class ReconstructionPage(QWidget):
         column = QVBoxLayout(self)
         column.addWidget(progress_box)
         column.addWidget(scroll, 1)
+
+    def ask_volume_params(self, save: bool) -> str | None:
+        """A volume parameter file to load (or to save as); None when cancelled."""
+        if save:
+            path, _ = QFileDialog.getSaveFileName(self, "Save volume parameters", "",
+                                                  VOLUME_PARAMS_FILTER)
+        else:
+            path, _ = QFileDialog.getOpenFileName(self, "Load volume parameters", "",
+                                                  VOLUME_PARAMS_FILTER)
+        return path or None
+
+    def show_mode(self, mode: str) -> None:
+        """The parameters of ``mode`` first and enabled; the other mode's greyed."""
+        self.volume_box.setEnabled(mode == "volume")
+        self.params_panel.setEnabled(mode == "surface")
+        self.icp_check.setEnabled(mode == "surface")

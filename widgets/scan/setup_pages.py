@@ -98,7 +98,7 @@ class ObjectPage(QWidget):
 
 
 class OrientationsPage(QWidget):
-    """Step 2: the turntable orientations, the sheets of each sweep, the volume's voxels."""
+    """Step 2: the turntable orientations and the sheets of each sweep."""
 
     def __init__(self, parent: QWidget | None = None):
         super().__init__(parent)
@@ -107,17 +107,11 @@ class OrientationsPage(QWidget):
         self.sheets_spin = QSpinBox()
         self.sheets_spin.setRange(3, 4096)
         self.sheets_spin.setValue(256)
-        self.voxel_spin = QDoubleSpinBox()
-        self.voxel_spin.setDecimals(3)
-        self.voxel_spin.setRange(0.01, 5.0)
-        self.voxel_spin.setValue(0.1)
-        self.voxel_spin.setSuffix(" mm")
         self.summary = wrapped()
         box = QGroupBox("Orientations and sheets")
         form = QFormLayout(box)
         form.addRow("Orientations (°):", self.orientations_edit)
         form.addRow("Sheets per sweep:", self.sheets_spin)
-        form.addRow("Voxel (volume):", self.voxel_spin)
         form.addRow(self.summary)
         column = QVBoxLayout(self)
         column.addWidget(box)

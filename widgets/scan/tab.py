@@ -88,6 +88,7 @@ class ScanTab(WorkflowTab):
         self._connect()
         self.go_to(0)
         self._show_state()
+        self.reconstruction_page.show_mode(self.model.settings.mode)
         self.object_page.set_virtual_rig(context.studio.virtual_rig is not None)
         self._show_calibration(*self.model.calibration_summary())
         return body
@@ -99,6 +100,8 @@ class ScanTab(WorkflowTab):
         self.next_button.clicked.connect(lambda: self.go_to(self.stack.currentIndex() + 1))
         self.open_button.clicked.connect(lambda: self.open_scan(self._ask_session()))
         self.object_page.mode_combo.currentTextChanged.connect(lambda _m: self.apply_settings())
+        self.object_page.mode_combo.currentTextChanged.connect(
+            self.reconstruction_page.show_mode)
         self.orientations_page.sheets_spin.valueChanged.connect(lambda _n: self.apply_settings())
         self.calibration_page.choose_button.clicked.connect(
             lambda: self.choose_calibration(self.calibration_page.ask_calibration()))
@@ -109,6 +112,10 @@ class ScanTab(WorkflowTab):
         recon = self.reconstruction_page
         recon.cancel_button.clicked.connect(model.cancel_reconstruction)
         recon.again_button.clicked.connect(self.reconstruct_again)
+        recon.load_volume_button.clicked.connect(
+            lambda: self.load_volume_params(recon.ask_volume_params(False)))
+        recon.save_volume_button.clicked.connect(
+            lambda: self.save_volume_params(recon.ask_volume_params(True)))
         result = pages.result_page
         result.export_mesh_button.clicked.connect(lambda: self.export(result.ask_export(False)))
         result.export_volume_button.clicked.connect(lambda: self.export(result.ask_export(True)))
@@ -135,16 +142,16 @@ class ScanTab(WorkflowTab):
         """Read the input pages into the model's settings; False (with why) when refused."""
         if self.model.busy:
             return False
-        obj, orient = self.object_page, self.orientations_page
+        obj, orient, recon = self.object_page, self.orientations_page, self.reconstruction_page
         try:
             orientations = parse_orientations(orient.orientations_edit.text())
         except ScanError as exc:
             self._show_message(str(exc), True)
             return False
         changes = dict(mode=obj.mode_combo.currentText(), orientations_deg=orientations,
-                       sheets=orient.sheets_spin.value(), voxel_mm=orient.voxel_spin.value(),
-                       params=self.reconstruction_page.params_panel.params(),
-                       icp=self.reconstruction_page.icp_check.isChecked())
+                       sheets=orient.sheets_spin.value(), voxel_mm=recon.voxel_spin.value(),
+                       params=recon.params_panel.params(), icp=recon.icp_check.isChecked(),
+                       use_dask=recon.dask_check.isChecked())
         if self.context.studio.virtual_rig is not None:
             changes.update(object=obj.object_spec(), size_mm=obj.size_spin.value())
         if changes["mode"] == "volume" and len(orientations) > 1:
@@ -161,7 +168,14 @@ class ScanTab(WorkflowTab):
         recon = self.reconstruction_page
         return self.model.reconstruct(params=recon.params_panel.params(),
                                       icp=recon.icp_check.isChecked(),
-                                      voxel_mm=self.orientations_page.voxel_spin.value())
+                                      voxel_mm=recon.voxel_spin.value(),
+                                      use_dask=recon.dask_check.isChecked())
+
+    def load_volume_params(self, path) -> bool:
+        return bool(path) and self.model.load_volume_params(path)
+
+    def save_volume_params(self, path) -> bool:
+        return bool(path) and self.model.save_volume_params(path)
 
     def open_scan(self, folder) -> None:
         if folder:
@@ -238,6 +252,8 @@ class ScanTab(WorkflowTab):
         orient.sheets_spin.setValue(settings.sheets)
         for widget in (obj.mode_combo, orient.orientations_edit, orient.sheets_spin):
             widget.blockSignals(False)
+        self.reconstruction_page.volume_params_edit.setText(settings.volume_params_path)
+        self.reconstruction_page.show_mode(settings.mode)
         count = len(settings.orientations_deg)
         orient.summary.setText(f"{count} orientation(s) × {settings.sheets} sheets = "
                                f"{count * settings.sheets} frames, recorded as one session")
@@ -253,11 +269,12 @@ class ScanTab(WorkflowTab):
 
     # lifetime and settings ---------------------------------------------------------------------
     def _fields(self) -> dict[str, QWidget]:
-        obj, orient = self.object_page, self.orientations_page
+        obj, orient, recon = self.object_page, self.orientations_page, self.reconstruction_page
         return {"mode": obj.mode_combo, "object": obj.object_combo, "mesh": obj.mesh_path,
                 "size_mm": obj.size_spin, "orientations": orient.orientations_edit,
-                "sheets": orient.sheets_spin, "voxel_mm": orient.voxel_spin,
-                "icp": self.reconstruction_page.icp_check}
+                "sheets": orient.sheets_spin, "voxel_mm": recon.voxel_spin,
+                "icp": recon.icp_check, "use_dask": recon.dask_check,
+                "volume_params": recon.volume_params_edit}
 
     def save_settings(self, settings: QSettings) -> None:
         save_fields(settings, self._fields())
@@ -269,6 +286,14 @@ class ScanTab(WorkflowTab):
         restore_fields(settings, self._fields())
         self.reconstruction_page.params_panel.restore_settings(settings)
         self.apply_settings()
+        self.reconstruction_page.show_mode(self.model.settings.mode)
+        volume_params = self.reconstruction_page.volume_params_edit.text()
+        self.reconstruction_page.volume_params_edit.setText("")   # shown once loaded
+        if volume_params and Path(volume_params).is_file():
+            self.model.load_volume_params(volume_params)
+        elif volume_params:
+            self._show_message(f"volume parameters {volume_params} not found: the seed's "
+                               "parameters are used", False)
         path = settings.value("calibration", "")
         if path and Path(path).is_file() and self.context.studio.calibration is None:
             self.choose_calibration(path)
