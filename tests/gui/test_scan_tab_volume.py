@@ -121,6 +121,23 @@ def test_a_volume_scan_of_the_cylinders_reaches_its_volume_equal_to_the_command(
     np.testing.assert_array_equal(exported, volume.occupancy)
     np.testing.assert_allclose(origin, volume.origin_mm)
     assert voxel == pytest.approx(VOXEL_MM)
+    # reconstructed again with a parameter file loaded on the reconstruction step: the
+    # command's volume with the same --params (downsampled 2×, the seed's setting)
+    params = tmp_path / "coarse.toml"
+    params.write_text("[volume]\ndownsample = 2\n")
+    assert tab.load_volume_params(str(params))
+    assert tab.reconstruction_page.volume_params_edit.text() == str(params)
+    assert tab.reconstruct_again()
+    qtbot.waitUntil(lambda: tab.model.state is ScanState.RESULT
+                    and tab.model.result is not result, timeout=SCAN_TIMEOUT_MS)
+    coarse = tab.model.result.volume
+    assert coarse.voxel_mm == pytest.approx(2 * VOXEL_MM)
+    capsys.readouterr()
+    assert main(["reconstruct", "volume", str(result.session), "--calibration", str(calib),
+                 "--out", str(tmp_path / "coarse.ome.zarr"), "--voxel-mm", str(VOXEL_MM),
+                 "--params", str(params), "--json"]) == 0
+    cli_coarse, _origin, _voxel = read_ome_zarr(tmp_path / "coarse.ome.zarr")
+    np.testing.assert_array_equal(coarse.occupancy, cli_coarse)
 
 
 @pytest.mark.xvfb
@@ -152,3 +169,51 @@ def test_the_scanned_volume_is_rendered_with_its_isosurface_and_orthogonal_slice
     black = (np.ptp(rgb, axis=-1) < 12) & (rgb.max(axis=-1) < 15)
     assert black.sum() > 50 and (rgb.min(axis=-1) > 150).sum() > 50
     assert page.view_label.text().startswith("volume: isosurface")
+
+
+def test_volume_parameter_files_load_save_and_stay_with_the_tab(qtbot, make_studio, tmp_path):
+    from processing.volume.params import VolumeParams, load_volume_params
+    from widgets.scan.tab import ScanTab
+
+    first = make_studio(connect=False)
+    tab = first.findChild(ScanTab)
+    tab.object_page.mode_combo.setCurrentText("volume")
+    recon = tab.reconstruction_page
+    assert recon.volume_box.isEnabled() and not recon.params_panel.isEnabled()
+    assert tab.model.settings.volume_params is None          # the seed's defaults
+    # Save… with no file loaded writes the defaults, and --params reads them back equal
+    saved = tmp_path / "params" / "seed.toml"
+    assert tab.save_volume_params(str(saved))
+    assert load_volume_params(saved) == VolumeParams()
+    assert recon.volume_params_edit.text() == str(saved)
+    # a file with other values is used for the next reconstruction
+    custom = tmp_path / "custom.toml"
+    custom.write_text("[volume]\nmin_region_px = 50\nthreshold_fraction = 0.4\n")
+    assert tab.load_volume_params(str(custom))
+    assert tab.model.settings.volume_params == VolumeParams(min_region_px=50,
+                                                            threshold_fraction=0.4)
+    # a bad file is refused with its name and why; the parameters in use stay
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[volume]\nmin_region = 50\n")
+    assert not tab.load_volume_params(str(bad))
+    assert tab.status_label.text().startswith("volume parameters not loaded: ")
+    assert "bad.toml" in tab.status_label.text() and "min_region" in tab.status_label.text()
+    assert tab.model.settings.volume_params.min_region_px == 50
+    assert recon.volume_params_edit.text() == str(custom)
+    # Save… over a folder: refused, nothing half-written
+    assert not tab.save_volume_params(str(tmp_path))
+    assert "not written" in tab.status_label.text()
+    # voxel size and dask are settings of the reconstruction step
+    recon.voxel_spin.setValue(0.25)
+    recon.dask_check.setChecked(True)
+    assert tab.apply_settings()
+    assert (tab.model.settings.voxel_mm, tab.model.settings.use_dask) == (0.25, True)
+    first.close()
+    # saved with the tab: the file is loaded again, the voxel and dask choice restored
+    again = make_studio(connect=False).findChild(ScanTab)
+    qtbot.waitUntil(lambda: again.model.settings.volume_params is not None, timeout=5000)
+    settings = again.model.settings
+    assert settings.volume_params == VolumeParams(min_region_px=50, threshold_fraction=0.4)
+    assert (settings.volume_params_path, settings.voxel_mm, settings.use_dask) == \
+        (str(custom), 0.25, True)
+    assert again.reconstruction_page.volume_params_edit.text() == str(custom)

@@ -285,10 +285,10 @@ class ScanTab(WorkflowTab):
     def restore_settings(self, settings: QSettings) -> None:
         restore_fields(settings, self._fields())
         self.reconstruction_page.params_panel.restore_settings(settings)
+        volume_params = str(settings.value("volume_params", "") or "")
+        self.reconstruction_page.volume_params_edit.setText("")   # shown once loaded
         self.apply_settings()
         self.reconstruction_page.show_mode(self.model.settings.mode)
-        volume_params = self.reconstruction_page.volume_params_edit.text()
-        self.reconstruction_page.volume_params_edit.setText("")   # shown once loaded
         if volume_params and Path(volume_params).is_file():
             self.model.load_volume_params(volume_params)
         elif volume_params:
