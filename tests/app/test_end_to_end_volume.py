@@ -7,8 +7,8 @@ data: a surface-mode calibration, a sweep without reference frames, an object la
 calibrated volume.
 
 320 × 240 px, 256 sheets (the calibration's sweep), 0.1 mm voxels; the calibration is recorded
-once, the scans side by side in child processes; the file took 24 minutes on this 2-core
-machine shared by four engineers (load 7–12), most of it the recordings.
+once, the scans side by side in child processes; the file takes about 9 minutes on this
+2-core machine shared by four engineers (load 6–8), nearly all of it the recordings.
 
 The calibration's target orientations matter: in volume mode the sheets are near-vertical
 planes across the tank, and the target at the default 340° and 160° crosses only the sheets
