@@ -6,8 +6,10 @@
 Runs the studio at 1280 × 800 on a small virtual rig (320 × 240, 48 sheets) with the
 orthographic test calibration, clicks through the Guided scan tab — mode and object,
 orientations and sheets, calibration, the scan while it records, the reconstruction, the
-merged mesh in 3D — then opens a synthetic volume sweep and shows its volume, saving a PNG of
-the window (``widget.grab()``) at each stage: 1-object.png … 8-volume-3d.png.
+merged mesh in 3D — then scans the rig's ``cylinders`` in volume mode with the calibration of
+the rig's true geometry (`tests.calibrations.write_rig_truth_calibration`) to its slices and
+its volume in 3D, saving a PNG of the window (``widget.grab()``) at each stage:
+1-object.png … 12-volume-3d.png.
 """
 from __future__ import annotations
 
@@ -43,8 +45,7 @@ def main(out: Path) -> int:
     from app.gui import create_studio
     from devices.workflows.scan import ScanState
     from resources import VIRTUAL_PROFILE
-    from tests.calibrations import write_orthographic_calibration
-    from tests.devices.workflows.test_scan import write_volume_scan
+    from tests.calibrations import write_orthographic_calibration, write_rig_truth_calibration
     from widgets.scan.tab import ScanTab
 
     out.mkdir(parents=True, exist_ok=True)
@@ -100,18 +101,36 @@ def main(out: Path) -> int:
     tab.result_page.show3d_button.click()
     wait(lambda: tab.result_page.drawn is tab.model.result)
     shot("6-surface-result.png")
-    session, volume_calib = write_volume_scan(work)
+    # the volume path: a scan of the rig's cylinders with the calibration of its true geometry
+    volume_calib = write_rig_truth_calibration(work / "truth.npz", None, WIDTH, HEIGHT,
+                                               "volume", SHEETS)
     tab.go_to(0)
     tab.object_page.mode_combo.setCurrentText("volume")
+    tab.object_page.object_combo.setCurrentText("cylinders")
+    shot("7-volume-object.png")
+    tab.go_to(1)
     tab.orientations_page.orientations_edit.setText("0")
+    tab.reconstruction_page.voxel_spin.setValue(0.25)
     tab.choose_calibration(str(volume_calib))
-    wait(lambda: tab.calibration_page.path_edit.text() == str(volume_calib))
+    wait(lambda: tab.calibration_page.path_edit.text() == str(volume_calib)
+         and "✓" in tab.calibration_page.check_label.text())
     tab.go_to(2)
-    shot("7-volume-calibration.png")
+    shot("8-volume-calibration.png")
     previous = tab.model.result
-    tab.open_scan(str(session))
-    wait(lambda: tab.model.result is not previous and tab.result_page.drawn is tab.model.result)
-    shot("8-volume-result.png")
+    tab.go_to(3)
+    tab.scan_page.start_button.click()
+    wait(lambda: tab.model.sweep_view is not None and tab.model.result is None
+         and tab.model.sweep_view.stack.count > SHEETS // 2)
+    shot("9-volume-scanning.png")
+    wait(lambda: tab.model.state is ScanState.RESULT and tab.model.result is not previous
+         and tab.result_page.drawn is tab.model.result)
+    tab.go_to(4)
+    shot("10-volume-reconstruction.png")
+    tab.go_to(5)
+    tab.result_page.views.setCurrentIndex(0)
+    shot("11-volume-slices.png")
+    tab.result_page.views.setCurrentIndex(1)
+    shot("12-volume-3d.png")
     window.close()
     context.shutdown(10.0)
     app.quit()
