@@ -115,7 +115,11 @@ def invert_rays(calibration: ScannerCalibration, points: np.ndarray, start: np.n
         v = np.clip(uv[:, 1], 0, height - 1)
         o = sample_bilinear(rays.origin, u, v)
         d = sample_bilinear(rays.direction, u, v)
-        s = (z - o[:, 2]) / d[:, 2]
+        # a ray parallel to the plane z (or an uncalibrated one, NaN) reaches no point there
+        dz = d[:, 2]
+        crosses = np.isfinite(dz) & (dz != 0)
+        s = np.full(len(dz), np.nan)
+        np.divide(z - o[:, 2], dz, out=s, where=crosses)
         return o[:, :2] + s[:, None] * d[:, :2]
 
     step = 0.25
@@ -125,8 +129,13 @@ def invert_rays(calibration: ScannerCalibration, points: np.ndarray, start: np.n
         qv = (at(uv + [0, step]) - at(uv - [0, step])) / (2 * step)
         r = points[:, :2] - q
         det = qu[:, 0] * qv[:, 1] - qv[:, 0] * qu[:, 1]
-        du = (r[:, 0] * qv[:, 1] - qv[:, 0] * r[:, 1]) / det
-        dv = (qu[:, 0] * r[:, 1] - r[:, 0] * qu[:, 1]) / det
+        # a singular Jacobian (uv clipped at the image edge: the ray field stops changing
+        # along that axis, or NaN rays) leaves no Newton step: that point fails (NaN)
+        solvable = np.isfinite(det) & (det != 0) & np.isfinite(r).all(axis=1)
+        du = np.full(len(det), np.nan)
+        dv = np.full(len(det), np.nan)
+        np.divide(r[:, 0] * qv[:, 1] - qv[:, 0] * r[:, 1], det, out=du, where=solvable)
+        np.divide(qu[:, 0] * r[:, 1] - r[:, 0] * qu[:, 1], det, out=dv, where=solvable)
         uv[:, 0] += du
         uv[:, 1] += dv
     outside = (uv[:, 0] < 0) | (uv[:, 0] > width - 1) | (uv[:, 1] < 0) | (uv[:, 1] > height - 1)
