@@ -26,6 +26,9 @@ ARTIFACTS = ("reflections", "bright_line", "particles", "needles")
 DEFAULT_OBJECT = "sphere"
 DEFAULT_SIZE_MM = 40.0
 DEFAULT_INCLUSIONS = 6      # inclusion spheres of the needles artifact when no count is given
+#: Radii (mm) of explicit-count inclusions: bubbles/particles large enough that their needle
+#: shadows cross the pipeline's 50 % threshold in the liquid beyond the object at ~0.3 mm px
+EXPLICIT_INCLUSION_RADII_MM = (0.8, 1.5)
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,13 +129,15 @@ def _mounted_mesh(object_spec: str, size_mm: float, target_json: str) -> pv.Poly
 
 def inclusion_spheres(setup: SceneSetup, count: int | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Small opaque inclusions (centres at angle 0, radii 0.25–0.5 mm) in the object (seed
-    §3.6.2).
+    """Opaque inclusions (centres at angle 0, radii) in the object (seed §3.6.2).
 
-    With an explicit ``setup.inclusions`` count each sphere lies wholly inside the object
-    (drawn in its bounding box, kept where the sphere is at least its radius + 0.2 mm inside
-    the mesh), so a non-convex object (torus, cylinders) holds them all; without one (the
-    ``needles`` artifact alone) the historical 6 draws in the bounding box's central part.
+    With an explicit ``setup.inclusions`` count each sphere (radius 0.8–1.5 mm,
+    `EXPLICIT_INCLUSION_RADII_MM`: a bubble or particle whose needle shadow darkens the
+    liquid beyond the object below half the sheet) lies wholly inside the object (drawn in
+    its bounding box, kept where the sphere is at least its radius + 0.2 mm inside the mesh),
+    so a non-convex object (torus, cylinders) holds them all; without one (the ``needles``
+    artifact alone) the historical 6 small ones (0.25–0.5 mm) draw in the bounding box's
+    central part, as before (frames of existing scenes unchanged).
     """
     rng = np.random.default_rng([int(setup.seed), 3])
     mesh = setup.mounted_mesh()
@@ -156,7 +161,7 @@ def _inclusions_inside(mesh: pv.PolyData, count: int, rng: np.random.Generator,
     radii: list[float] = []
     for _ in range(200):                       # rounds of candidates; a solid fills them fast
         points = rng.uniform(low, high, (64, 3))
-        sizes = rng.uniform(0.25, 0.5, 64)
+        sizes = rng.uniform(*EXPLICIT_INCLUSION_RADII_MM, 64)
         for point, radius in zip(points, sizes):
             if distance.EvaluateFunction(point.tolist()) < -(radius + 0.2):
                 centres.append(point)

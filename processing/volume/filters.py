@@ -256,23 +256,84 @@ def _towards_laser(array: np.ndarray, box: ObjectBox) -> np.ndarray:
     return array if box.laser_side == "left" else array[..., ::-1]
 
 
+def _far_column(box: ObjectBox, params: VolumeParams, width: int) -> int:
+    """The box's far edge (plus the margin) in the towards-laser view."""
+    far = box.u[1] + params.shadow_margin_px if box.laser_side == "left" \
+        else width - 1 - (box.u[0] - params.shadow_margin_px)
+    return int(np.clip(far, 0, width - 1))
+
+
+def shadow_slope(obj: np.ndarray, cross_section: np.ndarray, far: int
+                 ) -> tuple[float, float]:
+    """(dv/du, centre u) of a shadow's streak beyond column ``far`` in a towards-laser view
+    ``obj`` (t, v, u) bool: the least-squares line through its object pixels inside
+    ``cross_section`` (t, v). A fan ray that is not an image row draws its shadow as a slanted
+    line (straight: a line in the sheet's plane seen in perspective); (0, far) when the streak
+    is too short to tell."""
+    t, v, u = np.nonzero(obj[:, :, far + 1:] & cross_section[:, :, None])
+    if len(u) < 3 or np.ptp(u) < 2:
+        return 0.0, float(far)
+    u = u + far + 1.0
+    centre = float(u.mean())
+    du = u - centre
+    slope = float(np.sum(du * (v - v.mean())) / np.sum(du * du))
+    return slope, centre
+
+
+def _shifted(mask: np.ndarray, rows: int) -> np.ndarray:
+    """``mask`` (t, v) moved by ``rows`` in v (positive: down), zero-filled."""
+    if rows == 0:
+        return mask
+    out = np.zeros_like(mask)
+    if abs(rows) < mask.shape[1]:
+        if rows > 0:
+            out[:, rows:] = mask[:, :-rows]
+        else:
+            out[:, :rows] = mask[:, -rows:]
+    return out
+
+
 def trace_shadow(block: np.ndarray, cross_section: np.ndarray, box: ObjectBox,
                  params: VolumeParams) -> np.ndarray:
-    """Invalid voxels ``(t, v, u)`` bool of one shadow in ``block`` (a sub-stack covering it).
+    """Invalid voxels ``(t, v, u)`` bool of one shadow in ``block`` (a sub-stack covering it
+    and the rows its streak crosses).
 
-    From the box's far edge the shadow's cross-section (dilated by ``shadow_dilate_px``) is
-    followed towards the laser until it is entirely lit for ``shadow_lit_columns`` columns;
-    everything from there to the image edge is invalid.
+    The shadow's cross-section (dilated by ``shadow_dilate_px``) is followed from the box's
+    far edge towards the laser along the streak's own slope in the image (`shadow_slope`,
+    measured beyond the box: the rig's fan rays are not image rows, and across a 15 mm
+    object the streak moves several rows), until it is entirely lit for
+    ``shadow_lit_columns`` columns; everything from there to the image edge is invalid.
+    Through a hole of the object (a torus) the trace goes on: the shadow darkens the liquid
+    there too.
     """
     obj = _towards_laser(np.asarray(block) >= 128, box)
     width = obj.shape[2]
-    far = box.u[1] + params.shadow_margin_px if box.laser_side == "left" \
-        else width - 1 - (box.u[0] - params.shadow_margin_px)
-    far = int(np.clip(far, 0, width - 1))
+    far = _far_column(box, params, width)
+    slope, centre = shadow_slope(obj, cross_section, far)
     section = cross_section
-    if params.shadow_dilate_px:
-        section = ndimage.binary_dilation(section, iterations=params.shadow_dilate_px)
-    dark_columns = obj[section].any(axis=0)          # (u,)
+    if slope != 0.0:
+        # the streak's own cross-section: its columns beyond the box moved onto one line
+        # (the map's rows are the union along the slanted streak, several rows too wide)
+        aligned = np.zeros_like(cross_section)
+        for u in range(far + 1, width):
+            aligned |= _shifted(obj[:, :, u] & cross_section,
+                                -int(round(slope * (u - centre))))
+        if aligned.any():
+            section = aligned
+    dilate = params.shadow_dilate_px
+    grown = ndimage.binary_dilation(section, iterations=dilate) if dilate else section
+    beyond = ndimage.binary_dilation(cross_section, iterations=dilate) if dilate \
+        else cross_section
+    masks = {}
+
+    def mask(u: int) -> np.ndarray:
+        rows = int(round(slope * (u - centre)))
+        if rows not in masks:
+            masks[rows] = _shifted(grown, rows)
+        # beyond the box (set to liquid) the map's whole rows as well
+        return masks[rows] | beyond if u > far else masks[rows]
+
+    dark_columns = np.array([obj[:, :, u][mask(u)].any() for u in range(width)])
     stop, lit_run = 0, 0
     for u in range(far, -1, -1):
         lit_run = 0 if dark_columns[u] else lit_run + 1
@@ -280,7 +341,8 @@ def trace_shadow(block: np.ndarray, cross_section: np.ndarray, box: ObjectBox,
             stop = u + lit_run
             break
     invalid = np.zeros(obj.shape, bool)
-    invalid[section, stop:] = True
+    for u in range(stop, width):
+        invalid[:, :, u] = mask(u)
     return _towards_laser(invalid, box)
 
 
@@ -306,16 +368,24 @@ def remove_shadows(read, write, shadows: np.ndarray, t_offset: int, box: ObjectB
                    params: VolumeParams, shape: tuple[int, int, int]) -> int:
     """Step 3 on a stored stack: trace every shadow of the ``(t, v)`` map ``shadows`` and
     fill it. ``read(t0, t1, v0, v1)`` / ``write(t0, v0, array)`` access the stored stack
-    (frame indices relative to it); returns the number of shadows."""
+    (frame indices relative to it); returns the number of shadows.
+
+    Each shadow is traced in its frames over the whole image height (a slanted streak
+    crosses other rows than its cross-section beyond the box), then filled in the rows it
+    covers plus a halo."""
     labels, count = ndimage.label(shadows, structure=np.ones((3, 3), bool))
     total_t, height, width = shape
     halo = params.shadow_dilate_px + 2
-    for index, (ts, vs) in enumerate(ndimage.find_objects(labels), start=1):
+    for index, (ts, _) in enumerate(ndimage.find_objects(labels), start=1):
         t0, t1 = max(0, ts.start - halo), min(total_t, ts.stop + halo)
-        v0, v1 = max(0, vs.start - halo), min(height, vs.stop + halo)
-        sub = read(t0, t1, v0, v1)
-        section = labels[t0:t1, v0:v1] == index
+        sub = read(t0, t1, 0, height)
+        section = labels[t0:t1] == index
         invalid = trace_shadow(sub, section, box, params)
+        rows = np.flatnonzero(invalid.any(axis=(0, 2)))
+        if len(rows) == 0:
+            continue
+        v0, v1 = max(0, int(rows[0]) - halo), min(height, int(rows[-1]) + 1 + halo)
+        sub, invalid = sub[:, v0:v1], invalid[:, v0:v1]
         edge = box.u[1] + params.shadow_margin_px if box.laser_side == "left" \
             else box.u[0] - params.shadow_margin_px
         outside = np.zeros(width, bool)

@@ -48,6 +48,10 @@ class VolumeParams:
     min_region_px
         Step 2: four-connected regions (dark or lit) smaller than this are inverted, per slice
         (seed: 200).
+    remove_shadows
+        Step 3 on (true, the seed's pipeline) or off (false: the needle shadows stay in the
+        volume; for comparison — the shadow map is still made, and an object reaching the
+        image edge away from the laser still refused).
     shadow_margin_px
         Step 3: columns between the object's bounding box and where shadow features count.
     shadow_gap_px
@@ -88,6 +92,7 @@ class VolumeParams:
     reference_gap_frames: int = 2
     lit_fraction: float = 0.2
     min_region_px: int = 200
+    remove_shadows: bool = True
     shadow_margin_px: int = 2
     shadow_gap_px: int = 6
     shadow_lit_columns: int = 2
@@ -110,6 +115,8 @@ class VolumeParams:
                           f"a number within ({low:g}, {high:g})")
         self._require("ray_extension", _is_number(self.ray_extension)
                       and 0.0 <= self.ray_extension <= 0.5, "a number within [0, 0.5]")
+        self._require("remove_shadows", isinstance(self.remove_shadows, bool),
+                      "true or false")
         self._require("reference_median_px", _is_int(self.reference_median_px)
                       and self.reference_median_px >= 1 and self.reference_median_px % 2 == 1,
                       "an odd integer ≥ 1")
@@ -158,7 +165,11 @@ def to_toml(params: VolumeParams) -> str:
     reads it back)."""
     lines = ["[volume]"]
     for name, value in params.to_dict().items():
-        lines.append(f"{name} = {repr(value) if isinstance(value, float) else value}")
+        if isinstance(value, bool):
+            value = "true" if value else "false"
+        elif isinstance(value, float):
+            value = repr(value)
+        lines.append(f"{name} = {value}")
     return "\n".join(lines) + "\n"
 
 

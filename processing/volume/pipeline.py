@@ -211,8 +211,11 @@ def reconstruct_volume(frames, calibration: ScannerCalibration,
             raise VolumeError(f"{name}: the object reaches the image edge away from the laser "
                               f"({int(shadows.sum())} rows dark beyond its box: larger than the "
                               "calibrated volume)")
-        count = filters.remove_shadows(lambda t0, t1, v0, v1: stack.read(t0, t1, v0, v1),
-                                       stack.write, shadows, first, box, params, stack.shape)
+        count = 0
+        if params.remove_shadows:
+            count = filters.remove_shadows(lambda t0, t1, v0, v1: stack.read(t0, t1, v0, v1),
+                                           stack.write, shadows, first, box, params,
+                                           stack.shape)
         stages["shadows"] = time.perf_counter() - clock
 
         # 4. thin horizontal features

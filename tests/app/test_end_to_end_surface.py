@@ -13,14 +13,13 @@ renderer's shadow table), sampled on a 320×240 pixel grid.
 """
 from __future__ import annotations
 
-import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from devices.plans.calibration import spread_sheets
+from tests.cli_runs import cli, finish
 
 RESOLUTION = "640x480"
 SIZE_MM = 40.0
@@ -33,16 +32,6 @@ N_MIN = 50                                 # the shipped preset's segment size
 # The fixture records and reconstructs everything (about 4 minutes here, more on a slower or
 # busier machine): the first test's time limit covers it.
 pytestmark = pytest.mark.timeout(1500)
-
-
-def cli(*args) -> list[str]:
-    return [sys.executable, "-m", "app", *map(str, args)]
-
-
-def finish(process: subprocess.Popen, what: str) -> dict:
-    out, err = process.communicate(timeout=900)
-    assert process.returncode == 0, f"{what} failed (exit {process.returncode}): {err[-2000:]}"
-    return json.loads(out)
 
 
 @pytest.fixture(scope="module")
