@@ -4,7 +4,7 @@
         .venv/bin/python scripts/scan_screenshots.py OUT_FOLDER
 
 Runs the studio at 1280 × 800 on a small virtual rig (320 × 240, 48 sheets) with the
-orthographic test calibration, clicks through the Guided scan tab — mode and object,
+calibration of the rig's true geometry (`tests.calibrations.write_rig_truth_calibration`), clicks through the Guided scan tab — mode and object,
 orientations and sheets, calibration, the scan while it records, the reconstruction, the
 merged mesh in 3D — then scans the rig's ``cylinders`` in volume mode with the calibration of
 the rig's true geometry (`tests.calibrations.write_rig_truth_calibration`) to its slices and
@@ -45,7 +45,7 @@ def main(out: Path) -> int:
     from app.gui import create_studio
     from devices.workflows.scan import ScanState
     from resources import VIRTUAL_PROFILE
-    from tests.calibrations import write_orthographic_calibration, write_rig_truth_calibration
+    from tests.calibrations import write_rig_truth_calibration
     from widgets.scan.tab import ScanTab
 
     out.mkdir(parents=True, exist_ok=True)
@@ -58,8 +58,8 @@ def main(out: Path) -> int:
     data["turntable"].update(speed_deg_per_s=720.0)
     profile = work / "small.toml"
     profile.write_text(tomli_w.dumps(data))
-    calib = write_orthographic_calibration(work / "calib.npz", WIDTH, HEIGHT,
-                                           metadata={"sheet_count": SHEETS})
+    calib = write_rig_truth_calibration(work / "calib.npz", None, WIDTH, HEIGHT, "surface",
+                                        SHEETS, terms="cubic")
     app = QApplication.instance() or QApplication(sys.argv[:1])
     context, window = create_studio(profile, None)
     window.resize(1280, 800)
