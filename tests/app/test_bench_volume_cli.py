@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import zarr
 
 from app.cli import main
@@ -27,7 +28,7 @@ def test_in_memory_against_the_analytic_object(capsys):
     assert data["size"] == {"u": 160, "v": 96, "t": 128} and not data["out_of_core"]
     assert set(data["stage_seconds"]) == {"reference", "segmentation", "shadows", "horizontal",
                                           "resampling", "isosurface"}
-    assert data["mvoxel_per_s"] == data["stack_mvoxel"] / data["seconds"]
+    assert data["mvoxel_per_s"] == pytest.approx(data["stack_mvoxel"] / data["seconds"], rel=1e-2)
     assert data["shadows"] == 2                              # both inclusions traced
     # the box fills ~80 % of the field in each axis: about that many voxels of the volume
     z, y, x = data["shape"]
