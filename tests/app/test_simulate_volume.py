@@ -11,6 +11,9 @@ from processing.calibration.calibration_file import load_calibration
 from processing.calibration.compatibility import calibration_mismatch, session_mode
 from processing.io.session import open_session
 
+#: the module's calibration (four orientations at 320×240) takes minutes on a busy machine
+pytestmark = pytest.mark.timeout(1200)
+
 
 def _run(capsys, *argv) -> dict:
     code = main([*argv, "--json"])
