@@ -364,6 +364,23 @@ def diffuse(values: np.ndarray, invalid: np.ndarray, iterations: int) -> np.ndar
     return result
 
 
+def streak_wings(obj: np.ndarray, invalid: np.ndarray, outside: np.ndarray) -> np.ndarray:
+    """Object-class voxels ``(t, v, u)`` bool that are a one-pixel fringe of the traced
+    shadow ``invalid`` inside the box: next to it in the image (v), with liquid on their
+    other side. The trace follows a straight streak of one cross-section; the rig's real
+    streaks curve and fray by a pixel (lens distortion, noise on their half-lit edge rows),
+    and such a fringe left as object in the liquid beside the object (a torus's sheet whose
+    annulus ends before the box's edge) becomes a spur of the volume. Object inside the
+    object has object on its other side and is kept. ``outside``: the columns beyond the
+    box (already liquid)."""
+    obj = obj & ~invalid & ~outside[None, None]
+    pad_obj = np.pad(obj, ((0, 0), (1, 1), (0, 0)))
+    pad_invalid = np.pad(invalid, ((0, 0), (1, 1), (0, 0)))
+    above = pad_invalid[:, 2:] & ~pad_obj[:, :-2]        # the shadow below, liquid above
+    below = pad_invalid[:, :-2] & ~pad_obj[:, 2:]
+    return obj & (above | below)
+
+
 def remove_shadows(read, write, shadows: np.ndarray, t_offset: int, box: ObjectBox,
                    params: VolumeParams, shape: tuple[int, int, int]) -> int:
     """Step 3 on a stored stack: trace every shadow of the ``(t, v)`` map ``shadows`` and
@@ -372,7 +389,8 @@ def remove_shadows(read, write, shadows: np.ndarray, t_offset: int, box: ObjectB
 
     Each shadow is traced in its frames over the whole image height (a slanted streak
     crosses other rows than its cross-section beyond the box), then filled in the rows it
-    covers plus a halo."""
+    covers plus a halo. The shadow's one-pixel fringe in the liquid (`streak_wings`) is
+    filled with it."""
     labels, count = ndimage.label(shadows, structure=np.ones((3, 3), bool))
     total_t, height, width = shape
     halo = params.shadow_dilate_px + 2
@@ -396,6 +414,7 @@ def remove_shadows(read, write, shadows: np.ndarray, t_offset: int, box: ObjectB
         values = sub.astype(np.float32) / FULL
         values[invalid & outside[None, None]] = 0.0       # beyond the object: liquid
         inside = invalid & ~outside[None, None]
+        inside |= streak_wings(sub >= 128, inside, outside)
         values = diffuse(values, inside, params.diffusion_iterations)
         write(t0, v0, np.rint(values * FULL).astype(np.uint8))
     return count

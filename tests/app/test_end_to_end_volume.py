@@ -20,15 +20,13 @@ their needle shadows reach the liquid beyond the torus (to the image edge away f
 laser) below half the sheet, so step 3 must trace and fill them; the same session
 reconstructed with ``remove_shadows = false`` is the control that keeps them.
 
-Measured (load 10–11 on this 2-core machine; the file took 557 s, nearly all of it the
-recordings): the torus traces 3 shadows, IoU 0.992, RMS 0.035 mm; 118 object voxels are
-left more than 2 voxels outside the true torus (at its outer edge on the side away from the
-laser, x ≈ −18 mm, beside the inclusion at (−7.3, 12.0, 2.2) mm; 214 before the trace
-followed the streak's slope) against 1829 without step 3 — the "none left" figure is not
-reached yet (`test_no_needle_shadow_is_left_in_the_torus`, a strict xfail). The cylinders
-pass their bounds (matched ≤ 0.05 mm near and far, the mismatch's far error growing most);
-their per-cylinder RMS was not re-read in this run (the figures before it: 0.039 / 0.042 /
-0.042 mm matched, 0.069 / 0.081 / 0.154 mm mismatched).
+Measured 2026-12-25 (the torus alone, on the same rig data): 3 shadows traced, IoU 0.992,
+RMS 0.034 mm, no object voxel more than 2 voxels outside the true torus, against 1829 without
+step 3. Before the trace filled the streak's one-pixel fringe (`filters.streak_wings`) 118
+were left at the torus's outer edge away from the laser, beside the inclusion at
+(−7.3, 12.0, 2.2) mm: the streak frays there in the liquid between that sheet's annulus and
+the box's edge. The cylinders (2026-12-17): 0.039 / 0.042 / 0.042 mm matched,
+0.069 / 0.081 / 0.154 mm mismatched (near / middle / far).
 """
 from __future__ import annotations
 
@@ -167,21 +165,15 @@ def test_a_torus_with_inclusions(rig):
     assert shadowed.any(axis=(1, 2)).sum() >= 3                  # frames with a streak there
     result, control = results["torus"], results["torus without step 3"]
     truth = result["ground_truth"]
-    # traced and filled: no object voxel > 2 voxels outside the true solid, the inclusions'
-    # own shadows inside the object filled (the IoU)
+    # traced and filled: the inclusions' own shadows inside the object filled (the IoU)
     assert result["shadows"] > 0
     assert truth["iou"] >= 0.97                          # measured 0.992
     assert truth["surface_rms_mm"] < 0.06
     # the control: the same session without step 3 keeps its needle shadows
     assert control["shadows"] == 0
     assert control["ground_truth"]["outside_voxels"] > 0      # measured 1829
-    assert truth["outside_voxels"] < control["ground_truth"]["outside_voxels"] / 10
-
-
-@pytest.mark.xfail(strict=True, reason="118 voxels of a shadow's fill stay > 2 voxels "
-                   "outside the torus's outer edge (see the module docstring)")
-def test_no_needle_shadow_is_left_in_the_torus(rig):
-    assert rig[2]["torus"]["ground_truth"]["outside_voxels"] == 0
+    # no needle shadow left in the volume (measured 0)
+    assert truth["outside_voxels"] == 0
 
 
 def test_a_surface_mode_calibration_is_refused(rig, tmp_path):
