@@ -65,6 +65,8 @@ MIN_COS = 0.05              # rays grazing the sheet: cap the 1/cos path-length 
 SPECULAR_STRENGTH = 60.0    # reflected laser light relative to fluorescence (before the leak)
 BRIGHT_LINE_STRENGTH = 0.6  # diffusely scattered laser re-exciting dye right at the surface
 ROOM_LIGHT = np.array([0.3, 0.8, -1.0]) / np.linalg.norm([0.3, 0.8, -1.0])
+#: |x| from which float32 erf(x) is exactly ±1 (from 3.92 on; checked by a test)
+ERF_SATURATES = np.float32(4.0)
 PROGRESS_RAYS = 512         # rays between two progress reports of a ray-by-ray loop
 #: Share of a precomputation's time in each stage, for its progress (measured at 320×240 and
 #: 640×480 with the sphere and the dot target; every stage grows with the pixel count):
@@ -290,6 +292,30 @@ class AnglePrecompute:
     paths: ViewingPaths | None = None   # bent viewing rays (index mismatch); None: straight
 
 
+def sheet_window(window_a: np.ndarray, window_b: np.ndarray, galvo: float,
+                 scale: np.ndarray) -> np.ndarray:
+    """The Gaussian sheet's share (float32) of each pixel's lit θ-intervals ``[a, b]``
+    (``(N, J)``; a ≥ b: unused) at galvo angle ``galvo``: Σⱼ ½ (erf((bⱼ − θ)·s) −
+    erf((aⱼ − θ)·s)), ``scale`` s = 1 / (√2 σ) per pixel.
+
+    float32 erf is exactly ±1 beyond |x| ≥ `ERF_SATURATES`, so an interval whose two edges
+    are that far from the sheet adds exactly 1 (the sheet inside it) or 0; erf runs only for
+    the few pixels with an edge near the sheet — the direct sum's values, bit for bit."""
+    window = np.zeros(window_a.shape[0], np.float32)
+    for j in range(window_a.shape[1]):
+        a, b = window_a[:, j], window_b[:, j]
+        used = b > a
+        if not used.any():
+            continue
+        xa, xb = (a - galvo) * scale, (b - galvo) * scale
+        settled = (np.abs(xa) >= ERF_SATURATES) & (np.abs(xb) >= ERF_SATURATES)
+        window[used & settled & (xa < 0) & (xb > 0)] += np.float32(1.0)
+        edge = np.flatnonzero(used & ~settled)
+        if len(edge):
+            window[edge] += 0.5 * (erf(xb[edge]) - erf(xa[edge]))
+    return window
+
+
 class RigRenderer:
     """Renders frames of a `SceneSetup` for a camera of ``width`` × ``height`` pixels."""
 
@@ -387,14 +413,7 @@ class RigRenderer:
         base = np.arange(len(i0)) * NODES + i0
         value = flat[base] * (1 - w) + flat[base + 1] * w
         scale = np.float32(1.0 / math.sqrt(2.0)) / pre.sigma_galvo
-        window = np.zeros_like(value)
-        for j in range(pre.window_a.shape[1]):
-            a, b = pre.window_a[:, j], pre.window_b[:, j]
-            used = b > a
-            if not used.any():
-                continue
-            window += np.where(used, 0.5 * (erf((b - galvo) * scale) - erf((a - galvo) * scale)),
-                               0.0).astype(np.float32)
+        window = sheet_window(pre.window_a, pre.window_b, galvo, scale)
         signal = value * window
         near = np.abs(pre.hit_galvo - galvo) < 5 * pre.sigma_galvo
         if near.any():

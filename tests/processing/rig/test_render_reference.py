@@ -8,6 +8,13 @@ commit f8a0407 — before the compiled ray kernels. It covers what
 surface scenes with every artifact, volume cylinders with explicit inclusions, and the index
 mismatch (bent viewing paths). Regenerate only on purpose, with
 ``python -m tests.processing.rig.test_render_reference``.
+
+"Bit for bit" on the machine that wrote them: numpy's transcendental functions pick SIMD
+kernels by CPU (AVX-512 or not) whose results differ in the last bit, so on another machine a
+pixel's mean signal may differ by an ulp (seen: 1 pixel of 10 800, 1 ulp, on an AVX-512 EPYC
+against the file's machine). The electrons are compared to `MAX_ULP` units in the last place
+— an approximation of the renderer differs by orders of magnitude more — and the noisy frames
+(whose Poisson draws see the same means) exactly.
 """
 from __future__ import annotations
 
@@ -16,7 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from processing.rig.render import RigRenderer
+from scipy.special import erf
+
+from processing.rig.render import ERF_SATURATES, RigRenderer, sheet_window
 from processing.rig.scene import SceneSetup
 from processing.rig.target import CalibrationTarget
 
@@ -36,6 +45,7 @@ SCENES = {
                                   index_mismatch=True),
 }
 ANGLES = (0.3, 2.0)
+MAX_ULP = 4
 GALVOS = (-0.12, -0.04, 0.05)
 
 
@@ -60,9 +70,44 @@ def test_frames_are_bit_identical_to_the_renderer_before_the_speedup(name):
     for key, value in rendered.items():
         stored = reference[f"{name}/{key}"]
         assert value.dtype == stored.dtype, key
-        assert np.array_equal(value, stored), (name, key, float(np.max(np.abs(
-            value.astype(float) - stored.astype(float)))))
+        if key.endswith("/electrons"):
+            np.testing.assert_array_max_ulp(value, stored, maxulp=MAX_ULP)
+        else:
+            assert np.array_equal(value, stored), (name, key, float(np.max(np.abs(
+                value.astype(float) - stored.astype(float)))))
     assert len([f for f in reference.files if f.startswith(name + "/")]) == len(rendered)
+
+
+def test_float32_erf_saturates_where_the_sheet_window_stops_evaluating_it():
+    x = np.linspace(ERF_SATURATES, 60.0, 1_000_001, dtype=np.float32)
+    assert (erf(x) == 1.0).all() and (erf(-x) == -1.0).all()
+
+
+def test_sheet_window_equals_the_direct_sum_bit_for_bit():
+    rng = np.random.default_rng(11)
+    n, j = 200_000, 4
+    a = rng.uniform(-0.2, 0.2, (n, j)).astype(np.float32)
+    b = (a + rng.exponential(0.05, (n, j))).astype(np.float32)
+    unused = rng.random((n, j)) < 0.3
+    b[unused] = a[unused]                                         # a == b: unused
+    b[:, 3] = a[:, 3] - 1.0                                       # a whole unused column
+    sigma = rng.uniform(1e-4, 5e-3, n).astype(np.float32)
+    sigma[:10] = np.float32(1e-12)                                # a step edge
+    a[10:20, 0] = np.nan                                          # not a window
+    scale = np.float32(1.0 / np.sqrt(2.0)) / sigma
+    for galvo in (-0.1, 0.0, 0.0371, 0.15):
+        direct = np.zeros(n, np.float32)
+        for k in range(j):
+            used = b[:, k] > a[:, k]
+            direct += np.where(used, 0.5 * (erf((b[:, k] - galvo) * scale)
+                                            - erf((a[:, k] - galvo) * scale)),
+                               0.0).astype(np.float32)
+        window = sheet_window(a, b, galvo, scale)
+        assert window.dtype == np.float32
+        assert np.array_equal(window, direct, equal_nan=True), galvo
+        # not vacuous: some pixels inside a window, some on an edge, some outside
+        assert (window == 1).sum() > 1000 and ((window > 0) & (window < 1)).sum() > 1000
+        assert (window == 0).sum() > 1000
 
 
 def _write_reference() -> None:
