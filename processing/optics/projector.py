@@ -9,12 +9,53 @@ which (θ, φ) ray reaches a point in the liquid, and after how much liquid.
 """
 from __future__ import annotations
 
+import logging
 import math
+import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from processing.optics.refraction import PlanarWall, WallCrossing, cross_wall, solve_sine_invariant
+
+log = logging.getLogger(__name__)
+_compiled: dict = {}
+_compiled_lock = threading.Lock()
+#: Points from which the compiled path pays for its call overhead.
+COMPILED_MIN_POINTS = 64
+
+
+def _kernel():
+    """The compiled per-point path (`_projector_kernels`), or None without numba (or with
+    ``LTSTUDIO_RENDER=numpy``)."""
+    if os.environ.get("LTSTUDIO_RENDER", "").strip().lower() == "numpy":
+        return None
+    with _compiled_lock:
+        if "kernel" not in _compiled:
+            try:
+                from processing.optics._projector_kernels import sheet_coordinates_points
+            except ImportError as exc:
+                log.warning("compiled sheet coordinates unavailable (%s); using numpy", exc)
+                sheet_coordinates_points = None
+            _compiled["kernel"] = sheet_coordinates_points
+        return _compiled["kernel"]
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the compiled path; seconds taken (0 without
+    numba). The studio calls this on a background thread at start."""
+    import time
+
+    from processing.optics.refraction import PlanarWall as Wall
+
+    started = time.perf_counter()
+    if _kernel() is None:
+        return 0.0
+    wall = Wall((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 5.0, 1.5)
+    projector = GalvoProjector((0.0, 0.0, -100.0), 0.0, 0.3, wall)
+    projector.sheet_coordinates(np.ones((COMPILED_MIN_POINTS, 3)), 1.33)
+    return time.perf_counter() - started
 
 
 @dataclass(frozen=True)
@@ -59,12 +100,14 @@ class GalvoProjector:
         origin = np.broadcast_to(np.asarray(self.position_mm, float), d.shape)
         return cross_wall(origin, d, self.wall, self.n_outside, n_liquid)
 
-    def sheet_coordinates(self, points_mm: np.ndarray, n_liquid: float) -> SheetCoordinates:
+    def sheet_coordinates(self, points_mm: np.ndarray, n_liquid: float, *,
+                          compiled: bool = True) -> SheetCoordinates:
         """Invert the projection: the ray (θ, φ) of every point in the liquid.
 
         The ray from the projector to a point stays in the plane spanned by the wall normal
         and the line between them, so the problem is one equation in Snell's invariant
-        (`solve_sine_invariant`).
+        (`solve_sine_invariant`). ``compiled``: the numba path when it is installed (the same
+        arithmetic point by point, equal to a few units in the last place); False: numpy.
         """
         x = np.asarray(points_mm, dtype=float)
         g = np.asarray(self.position_mm, dtype=float)
@@ -73,6 +116,8 @@ class GalvoProjector:
         h_air = float((self.wall.outer_point - g) @ normal)
         if h_air <= 0:
             raise ValueError(f"projector at {self.position_mm} is not outside the wall")
+        if compiled and x.size >= 3 * COMPILED_MIN_POINTS and _kernel() is not None:
+            return self._compiled_coordinates(x, g, normal, h_air, n_liquid)
         h_liquid = (x - np.asarray(self.wall.inner_point, float)) @ normal
         valid = h_liquid >= 0
         h_l = np.clip(h_liquid, 0.0, None)
@@ -99,6 +144,24 @@ class GalvoProjector:
         total = h_air / cos_a + self.wall.thickness_mm / cos_g + liquid_path
         entry = x - liquid_path[..., None] * d_liquid
         return SheetCoordinates(galvo, fan, liquid_path, total, entry, d_liquid, valid)
+
+    def _compiled_coordinates(self, x: np.ndarray, g: np.ndarray, normal: np.ndarray,
+                              h_air: float, n_liquid: float) -> SheetCoordinates:
+        shape = x.shape[:-1]
+        flat = np.ascontiguousarray(x.reshape(-1, 3))
+        count = len(flat)
+        scalars = [np.empty(count) for _ in range(4)]
+        vectors = [np.empty((count, 3)) for _ in range(2)]
+        valid = np.empty(count, bool)
+        _kernel()(flat, g, np.ascontiguousarray(normal, dtype=float),
+                  np.asarray(self.wall.inner_point, float), h_air,
+                  float(self.wall.thickness_mm), float(self.n_outside),
+                  float(self.wall.n_glass), float(n_liquid), float(self.yaw_rad), 30, 1e-11,
+                  *scalars, *vectors, valid)
+        galvo, fan, liquid_path, total = (a.reshape(shape) for a in scalars)
+        entry, direction = (a.reshape(*shape, 3) for a in vectors)
+        return SheetCoordinates(galvo, fan, liquid_path, total, entry, direction,
+                                valid.reshape(shape))
 
     def to_json(self) -> dict:
         return {"position_mm": list(self.position_mm), "yaw_rad": self.yaw_rad,

@@ -84,3 +84,30 @@ def test_volume_mode_sheets_enter_through_the_side_wall():
     rays = g.projector.rays_in_liquid(np.array([0.0]), np.array([0.0]), g.n_liquid)
     np.testing.assert_allclose(rays.inner_points[0, 0], g.tank.high_mm[0])
     assert rays.liquid_directions[0, 0] < -0.99
+
+
+def test_the_compiled_inverse_map_equals_the_numpy_one_to_the_last_bits():
+    from processing.optics import projector as module
+
+    assert module._kernel() is not None            # numba is a dependency: the fast path runs
+    for mode in ("surface", "volume"):
+        g = geometry(mode)
+        p = g.projector
+        rng = np.random.default_rng(3)
+        # points across the tank, a few on the air side of the wall (invalid), on the
+        # wall's normal through the projector (ρ = 0), and NaN
+        lo, hi = np.asarray(g.tank.low_mm, float), np.asarray(g.tank.high_mm, float)
+        points = lo + (hi - lo) * rng.random((20000, 3))
+        points[:50] = np.asarray(p.wall.inner_point) - rng.random((50, 1)) * p.wall.unit_normal
+        points[50] = np.asarray(p.position_mm) + 40.0 * p.wall.unit_normal
+        points[51] = np.nan
+        fast = p.sheet_coordinates(points, g.n_liquid)
+        slow = p.sheet_coordinates(points, g.n_liquid, compiled=False)
+        assert np.array_equal(fast.valid, slow.valid) and (~fast.valid).sum() >= 50
+        for name in ("galvo_rad", "fan_rad", "liquid_path_mm", "total_path_mm", "entry_mm",
+                     "liquid_direction"):
+            a, b = getattr(fast, name), getattr(slow, name)
+            assert np.array_equal(np.isnan(a), np.isnan(b)), name
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)
+        # the kernel is the one that ran: the point loop, not a fallback
+        assert fast.galvo_rad.flags.c_contiguous and fast.galvo_rad.shape == (20000,)
