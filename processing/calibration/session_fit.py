@@ -87,13 +87,15 @@ def fit_report(fit: ScannerFit, captures: SessionCaptures) -> dict[str, Any]:
 
 
 def report_lines(report: Mapping[str, Any], *, emphasis: Callable[[str], str] | None = None,
-                 escape: Callable[[str], str] | None = None) -> list[str]:
+                 escape: Callable[[str], str] | None = None,
+                 with_mode: bool = True) -> list[str]:
     """The fit report (`fit_report`, `fit_session`) as lines of text, one label per line.
 
     ``ltstudio calibrate scanner`` prints them; the wizard shows them with the key figures
     emphasised. ``escape`` is applied to all text (the wizard: ``html.escape``), then
     ``emphasis`` wraps the key figures (the wizard: ``lambda s: f"<b>{s}</b>"``); both
-    default to leaving the text as it is.
+    default to leaving the text as it is. ``with_mode=False`` leaves out the scan-mode line
+    (the wizard names the mode in the page's title).
     """
     def unchanged(text: str) -> str:
         return text
@@ -106,7 +108,7 @@ def report_lines(report: Mapping[str, Any], *, emphasis: Callable[[str], str] | 
 
     two = len(report["orientations_deg"]) == 2
     lines = [line(f"calibration  {report['calibration']}")] if "calibration" in report else []
-    if report.get("mode") in MODE_GEOMETRY:      # reports without one predate the modes
+    if with_mode and report.get("mode") in MODE_GEOMETRY:   # reports without one predate them
         lines.append(line("mode         ", f"{report['mode']}",
                           f" scan ({MODE_GEOMETRY[report['mode']]})"))
     lines += [line("pixels       ", f"{report['pixels_calibrated']}", " calibrated"),

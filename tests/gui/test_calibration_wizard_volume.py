@@ -62,9 +62,10 @@ def test_a_volume_mode_run_ends_on_results_that_name_the_mode(qtbot, make_studio
                     timeout=150000)
     assert tab.stack.currentIndex() == 2, tab.status.text()
     results = tab.results_page
-    assert results.title() == "3 · Results: a volume-mode calibration"
+    assert results.title().startswith("3 · Results: a volume-mode calibration (projector "
+                                      "through the side wall")
     text = results.results_label.text()
-    assert "mode         <b>volume</b> scan (projector through the side wall" in text
+    assert "mode " not in text                  # named in the title, not repeated below
     assert "orientations_deg" not in text and tab.model.report["orientations_deg"] == \
         pytest.approx([340.0, 320.0, 160.0, 140.0])
     assert not results.to_validation_button.isEnabled()          # a surface check

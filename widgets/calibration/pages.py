@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
-                               QHBoxLayout, QLabel, QLineEdit, QPushButton, QSizePolicy,
-                               QSpinBox, QTabWidget, QVBoxLayout, QWidget)
+                               QHBoxLayout, QLabel, QLineEdit, QPushButton, QScrollArea,
+                               QSizePolicy, QSpinBox, QTabWidget, QVBoxLayout, QWidget)
 
 from devices.plans.calibration import SCAN_MODES
 from devices.workflows.calibration import TARGET_KINDS
@@ -160,8 +160,15 @@ class ResultsPage(QGroupBox):
         self.plots.addTab(self.residual_plot, "Ray residual")
         self.plots.addTab(self.sheet_plot, "Residual per sheet")
         self.plots.addTab(self.volume_page, "Calibrated volume (3D)")
+        # the figures scroll rather than force the window taller (warnings and left-out frames
+        # add lines); the usual seven always show
+        self.results_scroll = QScrollArea()
+        self.results_scroll.setWidgetResizable(True)
+        self.results_scroll.setFrameShape(QScrollArea.NoFrame)
+        self.results_scroll.setWidget(self.results_label)
+        self.results_scroll.setMinimumHeight(7 * self.results_label.fontMetrics().lineSpacing())
         layout = QVBoxLayout(self)
-        layout.addWidget(self.results_label)
+        layout.addWidget(self.results_scroll)
         layout.addLayout(save)
         layout.addWidget(self.plots, 1)
 

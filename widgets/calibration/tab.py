@@ -252,6 +252,7 @@ class CalibrationTab(WorkflowTab):
         self.grid_shown.emit(text)
 
     def _fitted(self, fit, report) -> None:
+        from processing.calibration.compatibility import MODE_GEOMETRY
         from processing.calibration.scanner_fit import ray_residual_image
         from processing.calibration.session_fit import report_lines
 
@@ -272,12 +273,14 @@ class CalibrationTab(WorkflowTab):
         results.show_residuals(ray_residual_image(fit.calibration.rays))
         results.show_per_sheet(fit.calibration.sheets.per_sheet_rms_mm)
         mode = fit.calibration.metadata.get("mode", "surface")
-        results.setTitle(f"3 · Results: a {mode}-mode calibration")
+        geometry = MODE_GEOMETRY.get(mode)
+        results.setTitle(f"3 · Results: a {mode}-mode calibration"
+                         + (f" ({geometry})" if geometry else ""))
         validation = results.to_validation_button
         validation.setToolTip("" if mode == "surface" else "the sphere validation is a surface "
                               "scan: check a volume calibration with a volume scan (Guided scan)")
         results.results_label.setText("<br>".join(report_lines(
-            report, escape=html.escape, emphasis=lambda s: f"<b>{s}</b>")))
+            report, escape=html.escape, emphasis=lambda s: f"<b>{s}</b>", with_mode=False)))
         if results.plots.currentWidget() is results.volume_page:
             self.volume_view.show(fit.calibration)
         self.fit_done.emit()

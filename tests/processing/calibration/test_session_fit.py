@@ -39,3 +39,11 @@ def test_the_wizard_escapes_the_text_and_emphasises_the_key_figures():
                          "             t3 predicts held-out sheets &lt;better&gt;"]
     truth = report_lines(REPORT, emphasis=str.upper)[-2]
     assert truth == "ground truth ray error 0.0179 MM, triangulation error 0.0399 MM"
+
+
+def test_the_mode_line_and_leaving_it_to_the_wizard_s_title():
+    report = dict(REPORT, mode="volume")
+    lines = report_lines(report)
+    assert lines[1] == ("mode         volume scan (projector through the side wall, "
+                        "index-matched liquid)")
+    assert report_lines(report, with_mode=False) == report_lines(REPORT)
