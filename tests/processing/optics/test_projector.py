@@ -111,3 +111,33 @@ def test_the_compiled_inverse_map_equals_the_numpy_one_to_the_last_bits():
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=name)
         # the kernel is the one that ran: the point loop, not a fallback
         assert fast.galvo_rad.flags.c_contiguous and fast.galvo_rad.shape == (20000,)
+
+
+def test_the_compiled_map_compiles_on_first_use_with_an_empty_cache(tmp_path):
+    """As after a fresh install: nothing cached; the cache is written where numba is told."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    script = textwrap.dedent("""
+        import numpy as np
+        from processing.optics import projector
+        from processing.rig.description import RigGeometry, load_rig
+        g = RigGeometry(load_rig(), 64, 48, "surface")
+        lo, hi = np.asarray(g.tank.low_mm, float), np.asarray(g.tank.high_mm, float)
+        points = lo + (hi - lo) * np.random.default_rng(0).random((500, 3))
+        fast = g.projector.sheet_coordinates(points, g.n_liquid)
+        slow = g.projector.sheet_coordinates(points, g.n_liquid, compiled=False)
+        assert projector._kernel() is not None
+        assert np.allclose(fast.galvo_rad, slow.galvo_rad, rtol=0, atol=1e-12)
+        print("equal")
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    env.pop("LTSTUDIO_RENDER", None)
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, timeout=120, cwd=Path(__file__).parents[3])
+    assert done.returncode == 0, done.stderr
+    assert "equal" in done.stdout
+    assert list(tmp_path.rglob("*.nbi")), "numba wrote no cache index"
