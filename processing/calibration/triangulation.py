@@ -7,7 +7,7 @@ ray origin if several are), NaN where there is none.
 """
 from __future__ import annotations
 
-import logging
+import functools
 import os
 import threading
 from math import comb
@@ -17,31 +17,21 @@ import numpy as np
 from processing.calibration.errors import CalibrationError
 from processing.calibration.rays import RayField, sample_bilinear
 from processing.calibration.sheets import SheetModel
+from processing.compiled import LazyKernel
 
-log = logging.getLogger(__name__)
-_compiled: dict = {}
-_compiled_lock = threading.Lock()
+#: The compiled per-pixel fast path (`_triangulation_kernels`), or None without numba (or
+#: with ``LTSTUDIO_TRIANGULATION=numpy``).
+_newton_kernel = LazyKernel("processing.calibration._triangulation_kernels", "newton_frame",
+                            "LTSTUDIO_TRIANGULATION", "triangulation")
 
 
-def _newton_kernel():
-    """The compiled per-pixel fast path (`_triangulation_kernels`), or None without numba
-    (or with ``LTSTUDIO_TRIANGULATION=numpy``)."""
-    if os.environ.get("LTSTUDIO_TRIANGULATION", "").strip().lower() == "numpy":
-        return None
-    with _compiled_lock:
-        if "kernel" not in _compiled:
-            try:
-                from processing.calibration._triangulation_kernels import newton_frame
-            except ImportError as exc:
-                log.warning("compiled triangulation unavailable (%s); using numpy", exc)
-                newton_frame = None
-            _compiled["kernel"] = newton_frame
-            try:
-                workers = max(1, len(os.sched_getaffinity(0)))
-            except AttributeError:  # pragma: no cover - not Linux
-                workers = max(1, os.cpu_count() or 1)
-            _compiled["workers"] = workers
-        return _compiled["kernel"]
+@functools.cache
+def _workers() -> int:
+    """CPUs this process may run on (one part of a frame each)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def warm_up() -> float:
@@ -402,7 +392,7 @@ class FrameTriangulator:
         lo, hi = (self.volume[0], self.volume[1]) if has_volume else (np.zeros(3), np.zeros(3))
         args = (self.table, t_flat, self.origin, self.direction, lo, hi, has_volume,
                 self.scale, self.scale ** 2, self.scale ** 3, points, accepted)
-        parts = _compiled["workers"] if count >= 65536 else 1
+        parts = _workers() if count >= 65536 else 1
         bounds = np.linspace(0, count, parts + 1).astype(np.int64)
         # The kernel releases the GIL: one part per CPU, the last on this thread (threads
         # live for one call, ~0.1 ms, so a triangulator owns nothing to close).

@@ -9,37 +9,20 @@ which (θ, φ) ray reaches a point in the liquid, and after how much liquid.
 """
 from __future__ import annotations
 
-import logging
 import math
-import os
-import threading
 from dataclasses import dataclass
 
 import numpy as np
 
+from processing.compiled import LazyKernel
 from processing.optics.refraction import PlanarWall, WallCrossing, cross_wall, solve_sine_invariant
 
-log = logging.getLogger(__name__)
-_compiled: dict = {}
-_compiled_lock = threading.Lock()
 #: Points from which the compiled path pays for its call overhead.
 COMPILED_MIN_POINTS = 64
-
-
-def _kernel():
-    """The compiled per-point path (`_projector_kernels`), or None without numba (or with
-    ``LTSTUDIO_RENDER=numpy``)."""
-    if os.environ.get("LTSTUDIO_RENDER", "").strip().lower() == "numpy":
-        return None
-    with _compiled_lock:
-        if "kernel" not in _compiled:
-            try:
-                from processing.optics._projector_kernels import sheet_coordinates_points
-            except ImportError as exc:
-                log.warning("compiled sheet coordinates unavailable (%s); using numpy", exc)
-                sheet_coordinates_points = None
-            _compiled["kernel"] = sheet_coordinates_points
-        return _compiled["kernel"]
+#: The compiled per-point path (`_projector_kernels`), or None without numba (or with
+#: ``LTSTUDIO_RENDER=numpy``).
+_kernel = LazyKernel("processing.optics._projector_kernels", "sheet_coordinates_points",
+                     "LTSTUDIO_RENDER", "sheet coordinates")
 
 
 def warm_up() -> float:
@@ -47,12 +30,10 @@ def warm_up() -> float:
     numba). The studio calls this on a background thread at start."""
     import time
 
-    from processing.optics.refraction import PlanarWall as Wall
-
     started = time.perf_counter()
     if _kernel() is None:
         return 0.0
-    wall = Wall((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 5.0, 1.5)
+    wall = PlanarWall((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 5.0, 1.5)
     projector = GalvoProjector((0.0, 0.0, -100.0), 0.0, 0.3, wall)
     projector.sheet_coordinates(np.ones((COMPILED_MIN_POINTS, 3)), 1.33)
     return time.perf_counter() - started

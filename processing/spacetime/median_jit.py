@@ -16,24 +16,25 @@ user's first detection.
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 
 import numpy as np
+
+from processing.compiled import LazyKernel
 
 log = logging.getLogger(__name__)
 
 #: The camera dtypes compiled by `warm_up` (other integer dtypes compile on first use).
 WARM_DTYPES = (np.uint8, np.uint16)
 
-_lock = threading.Lock()
-_state: dict = {"kernel": None, "error": None}
+_kernel = LazyKernel("processing.spacetime._median_kernels", "median_rows", "LTSTUDIO_MEDIAN",
+                     "median")
 
 
 def disabled() -> bool:
     """True when ``LTSTUDIO_MEDIAN=numpy`` asks for the numpy path."""
-    return os.environ.get("LTSTUDIO_MEDIAN", "").strip().lower() == "numpy"
+    return _kernel.disabled()
 
 
 def kernel():
@@ -42,18 +43,7 @@ def kernel():
     Importing numba and the kernel module happens once, under a lock (threads that ask at
     the same time wait for the first).
     """
-    if disabled():
-        return None
-    with _lock:
-        if _state["kernel"] is None and _state["error"] is None:
-            try:
-                from processing.spacetime._median_kernels import median_rows
-            except ImportError as exc:          # numba missing or broken: the numpy path
-                _state["error"] = f"{type(exc).__name__}: {exc}"
-                log.warning("compiled median unavailable (%s); using numpy", _state["error"])
-            else:
-                _state["kernel"] = median_rows
-        return _state["kernel"]
+    return _kernel()
 
 
 def available() -> bool:
@@ -101,8 +91,7 @@ def warm_up(dtypes=WARM_DTYPES) -> float:
             time_gradient(frame, frame, True, np.empty((3, 3), np.float32))
     except Exception:   # noqa: BLE001 - a failed compile only costs speed; say why
         log.exception("compiling the median kernels failed; detection uses numpy")
-        with _lock:
-            _state["kernel"], _state["error"] = None, "compile failed"
+        _kernel.fail("compile failed")
         return 0.0
     seconds = time.perf_counter() - started
     log.debug("compiled median ready for %s in %.2f s",

@@ -115,13 +115,9 @@ def test_the_compiled_inverse_map_equals_the_numpy_one_to_the_last_bits():
 
 def test_the_compiled_map_compiles_on_first_use_with_an_empty_cache(tmp_path):
     """As after a fresh install: nothing cached; the cache is written where numba is told."""
-    import os
-    import subprocess
-    import sys
-    import textwrap
-    from pathlib import Path
+    from tests.numba_cache import run_with_empty_numba_cache
 
-    script = textwrap.dedent("""
+    script = """
         import numpy as np
         from processing.optics import projector
         from processing.rig.description import RigGeometry, load_rig
@@ -133,11 +129,5 @@ def test_the_compiled_map_compiles_on_first_use_with_an_empty_cache(tmp_path):
         assert projector._kernel() is not None
         assert np.allclose(fast.galvo_rad, slow.galvo_rad, rtol=0, atol=1e-12)
         print("equal")
-    """)
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    env.pop("LTSTUDIO_RENDER", None)
-    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                          text=True, timeout=120, cwd=Path(__file__).parents[3])
-    assert done.returncode == 0, done.stderr
-    assert "equal" in done.stdout
-    assert list(tmp_path.rglob("*.nbi")), "numba wrote no cache index"
+    """
+    assert "equal" in run_with_empty_numba_cache(script, tmp_path, "LTSTUDIO_RENDER")

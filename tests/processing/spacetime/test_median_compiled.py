@@ -1,17 +1,12 @@
 """The compiled 3×3×3 median equals the numpy path and scipy: dtypes, edges, ties, streaming,
 the committed generated kernels, and a first call with an empty cache."""
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy import ndimage
 
 from processing.spacetime import median_codegen, median_jit
 from processing.spacetime.median import MedianStream, median_filter_3x3x3
+from tests.numba_cache import run_with_empty_numba_cache
 
 pytestmark = pytest.mark.skipif(not median_jit.available(), reason="numba not installed")
 
@@ -79,7 +74,7 @@ def test_committed_kernels_are_the_generated_ones():
 
 def test_first_call_with_an_empty_cache_compiles_and_is_right(tmp_path):
     """As after a fresh install: nothing cached; the cache is written where numba is told."""
-    script = textwrap.dedent("""
+    script = """
         import numpy as np
         from scipy import ndimage
         from processing.spacetime.median import median_filter_3x3x3
@@ -87,14 +82,8 @@ def test_first_call_with_an_empty_cache_compiles_and_is_right(tmp_path):
         out = median_filter_3x3x3(stack, backend="compiled")
         assert np.array_equal(out, ndimage.median_filter(stack, size=3, mode="reflect"))
         print("equal")
-    """)
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    env.pop("LTSTUDIO_MEDIAN", None)
-    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                          text=True, timeout=120, cwd=Path(__file__).parents[3])
-    assert done.returncode == 0, done.stderr
-    assert "equal" in done.stdout
-    assert list(tmp_path.rglob("*.nbi")), "numba wrote no cache index"
+    """
+    assert "equal" in run_with_empty_numba_cache(script, tmp_path, "LTSTUDIO_MEDIAN")
 
 
 def test_warm_up_in_background_returns_at_once_and_compiles():
