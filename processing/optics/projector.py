@@ -10,6 +10,7 @@ which (θ, φ) ray reaches a point in the liquid, and after how much liquid.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,14 @@ COMPILED_MIN_POINTS = 64
 #: ``LTSTUDIO_RENDER=numpy``).
 _kernel = LazyKernel("processing.optics._projector_kernels", "sheet_coordinates_points",
                      "LTSTUDIO_RENDER", "sheet coordinates")
+_galvo_kernel = LazyKernel("processing.optics._projector_kernels", "galvo_points",
+                           "LTSTUDIO_RENDER", "sheet coordinates")
+_table_kernel = LazyKernel("processing.optics._projector_kernels", "start_table",
+                           "LTSTUDIO_RENDER", "sheet coordinates")
+NEWTON_ITERATIONS, NEWTON_TOLERANCE = 30, 1e-11
+#: The compiled path's start tables, per (projector, liquid index).
+_tables: dict[tuple, np.ndarray] = {}
+_tables_lock = threading.Lock()
 
 
 def warm_up() -> float:
@@ -36,6 +45,7 @@ def warm_up() -> float:
     wall = PlanarWall((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 5.0, 1.5)
     projector = GalvoProjector((0.0, 0.0, -100.0), 0.0, 0.3, wall)
     projector.sheet_coordinates(np.ones((COMPILED_MIN_POINTS, 3)), 1.33)
+    projector.galvo_angles(np.ones((COMPILED_MIN_POINTS, 3)), 1.33, gradient_step=0.02)
     return time.perf_counter() - started
 
 
@@ -58,6 +68,8 @@ class GalvoProjector:
 
     ``yaw_rad`` is the horizontal direction of galvo angle 0, measured from +z towards +x;
     ``fan_half_angle_rad`` the half opening of the fan; ``n_outside`` the index around it.
+    ``liquid_box_mm`` (low and high corners), when given, is where the points asked about
+    lie: the compiled inverse map then starts each solve from a table over that box.
     """
 
     position_mm: tuple[float, float, float]
@@ -65,6 +77,7 @@ class GalvoProjector:
     fan_half_angle_rad: float
     wall: PlanarWall
     n_outside: float = 1.0
+    liquid_box_mm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     def air_directions(self, galvo_rad: np.ndarray, fan_rad: np.ndarray) -> np.ndarray:
         """Unit directions in air of the rays (θ, φ) (broadcast)."""
@@ -134,15 +147,76 @@ class GalvoProjector:
         scalars = [np.empty(count) for _ in range(4)]
         vectors = [np.empty((count, 3)) for _ in range(2)]
         valid = np.empty(count, bool)
-        _kernel()(flat, g, np.ascontiguousarray(normal, dtype=float),
-                  np.asarray(self.wall.inner_point, float), h_air,
-                  float(self.wall.thickness_mm), float(self.n_outside),
-                  float(self.wall.n_glass), float(n_liquid), float(self.yaw_rad), 30, 1e-11,
-                  *scalars, *vectors, valid)
+        _kernel()(flat, *self._kernel_geometry(g, normal, h_air, n_liquid), *scalars,
+                  *vectors, valid)
         galvo, fan, liquid_path, total = (a.reshape(shape) for a in scalars)
         entry, direction = (a.reshape(*shape, 3) for a in vectors)
         return SheetCoordinates(galvo, fan, liquid_path, total, entry, direction,
                                 valid.reshape(shape))
+
+    def galvo_angles(self, points_mm: np.ndarray, n_liquid: float, *,
+                     gradient_step: float | None = None, compiled: bool = True
+                     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """The galvo angle θ of the sheet ray through each point (`sheet_coordinates`'s
+        ``galvo_rad``); with ``gradient_step`` also |∇θ| (rad/mm) by forward differences of
+        that step along x, y and z: ``(θ, |∇θ|)``. The compiled path computes only these."""
+        x = np.asarray(points_mm, dtype=float)
+        if compiled and x.size >= 3 * COMPILED_MIN_POINTS and _galvo_kernel() is not None:
+            g = np.asarray(self.position_mm, dtype=float)
+            normal = self.wall.unit_normal
+            h_air = float((self.wall.outer_point - g) @ normal)
+            if h_air <= 0:
+                raise ValueError(f"projector at {self.position_mm} is not outside the wall")
+            flat = np.ascontiguousarray(x.reshape(-1, 3))
+            galvo, gradient = np.empty(len(flat)), np.empty(len(flat))
+            _galvo_kernel()(flat, *self._kernel_geometry(g, normal, h_air, n_liquid),
+                            float(gradient_step or 0.0), galvo, gradient)
+            galvo = galvo.reshape(x.shape[:-1])
+            return galvo if gradient_step is None else (galvo, gradient.reshape(x.shape[:-1]))
+        galvo = self.sheet_coordinates(x, n_liquid, compiled=False).galvo_rad
+        if gradient_step is None:
+            return galvo
+        total = np.zeros(x.shape[:-1])
+        for e in np.eye(3):
+            moved = self.sheet_coordinates(x + gradient_step * e, n_liquid, compiled=False)
+            total += ((moved.galvo_rad - galvo) / gradient_step) ** 2
+        return galvo, np.sqrt(total)
+
+    def _kernel_geometry(self, g: np.ndarray, normal: np.ndarray, h_air: float,
+                         n_liquid: float) -> tuple:
+        """The compiled kernels' geometry arguments, up to the start table and its step."""
+        from processing.optics._projector_kernels import TABLE_STEP_MM
+
+        return (g, np.ascontiguousarray(normal, dtype=float),
+                np.asarray(self.wall.inner_point, float), h_air, float(self.wall.thickness_mm),
+                float(self.n_outside), float(self.wall.n_glass), float(n_liquid),
+                float(self.yaw_rad), NEWTON_ITERATIONS, NEWTON_TOLERANCE,
+                self._start_table(g, normal, h_air, n_liquid, TABLE_STEP_MM), TABLE_STEP_MM)
+
+    def _start_table(self, g: np.ndarray, normal: np.ndarray, h_air: float, n_liquid: float,
+                     step: float) -> np.ndarray:
+        """Snell's invariant on a grid over the liquid box's (ρ, h) (one row without a box:
+        every point starts from the straight line)."""
+        if self.liquid_box_mm is None:
+            return np.zeros((1, 1))
+        key = (self, float(n_liquid))
+        with _tables_lock:
+            table = _tables.get(key)
+            if table is None:
+                low, high = (np.asarray(c, float) for c in self.liquid_box_mm)
+                corners = np.array([[(low, high)[k >> b & 1][b] for b in range(3)]
+                                    for k in range(8)])
+                offset = corners - g
+                h = (corners - np.asarray(self.wall.inner_point, float)) @ normal
+                rho = np.linalg.norm(offset - (offset @ normal)[:, None] * normal, axis=1)
+                counts = (int(rho.max() / step) + 3, int(max(h.max(), 0.0) / step) + 3)
+                table = _table_kernel()(*counts, step, h_air, float(self.wall.thickness_mm),
+                                        float(self.n_outside), float(self.wall.n_glass),
+                                        float(n_liquid), NEWTON_ITERATIONS, NEWTON_TOLERANCE)
+                while len(_tables) >= 8:
+                    _tables.pop(next(iter(_tables)))
+                _tables[key] = table
+            return table
 
     def to_json(self) -> dict:
         return {"position_mm": list(self.position_mm), "yaw_rad": self.yaw_rad,

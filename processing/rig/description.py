@@ -190,8 +190,11 @@ class RigGeometry:
         position = np.asarray(table["position_mm"], float)
         aim = np.asarray(table["aim_mm"], float) - position
         wall = self.front_wall if mode == "surface" else self.side_wall
+        box = tuple(tuple(float(v) for v in corner)
+                    for corner in (self.tank.low_mm, self.tank.high_mm))
         self.projector = GalvoProjector(tuple(position), math.atan2(aim[0], aim[2]),
-                                        math.radians(float(table["fan_half_angle_deg"])), wall)
+                                        math.radians(float(table["fan_half_angle_deg"])), wall,
+                                        liquid_box_mm=box)
         sheet = rig["sheet"]
         self.sheet_sigma_mm = float(sheet["thickness_mm"]) / 4.0   # 1/e² full width = 4σ
         self.peak_electrons = float(sheet["peak_electrons"])

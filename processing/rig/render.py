@@ -42,13 +42,14 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-import vtk
 from scipy.special import erf
 
+from processing.compiled import LazyKernel
 from processing.optics.beer_lambert import transmitted_fraction
 from processing.optics.refraction import cross_wall
 from processing.optics.sensor import SensorModel, expose
 from processing.rig.description import RigGeometry, emission_index_ratio
+from processing.rig.mesh_rays import PROGRESS_RAYS, MeshIntersector, sphere_first_hits
 from processing.rig.scene import SceneSetup, inclusion_spheres
 from processing.rig.shapes import turntable_rotation
 
@@ -58,6 +59,7 @@ NODES = 40                  # flux nodes per pixel, uniform in θ along the visi
 COARSE_SAMPLES = 10         # θ(s) samples used to place the nodes
 MAX_INTERVALS = 4           # lit liquid segments per ray (around the object, between shadows)
 EDGE_BISECTIONS = 10        # refinement steps of a shadow edge along a viewing ray
+GRADIENT_STEP_MM = 0.02     # forward-difference step of |∇θ| (the sheet σ in θ, 1/cos β)
 CHUNK = 8192                # pixels per vectorised block (bounds memory)
 WORKERS = max(1, min(4, os.cpu_count() or 1))
 SHADOW_TOLERANCE_MM = 0.4   # a point this close before a fan ray's hit is still lit
@@ -67,89 +69,15 @@ BRIGHT_LINE_STRENGTH = 0.6  # diffusely scattered laser re-exciting dye right at
 ROOM_LIGHT = np.array([0.3, 0.8, -1.0]) / np.linalg.norm([0.3, 0.8, -1.0])
 #: |x| from which float32 erf(x) is exactly ±1 (from 3.92 on; checked by a test)
 ERF_SATURATES = np.float32(4.0)
-PROGRESS_RAYS = 512         # rays between two progress reports of a ray-by-ray loop
 #: Share of a precomputation's time in each stage, for its progress (measured at 320×240 and
 #: 640×480 with the sphere and the dot target; every stage grows with the pixel count):
 #: viewing-ray crossings, the fan-ray shadow table, the per-pixel blocks; the surface terms
 #: and specks take the rest.
 STAGE_SHARES = {"crossings": 0.18, "shadows": 0.12, "blocks": 0.68}
-
-
-# --- ray / mesh intersection ---------------------------------------------------------------
-
-class MeshIntersector:
-    """All intersections of line segments with a triangle mesh (VTK static cell locator)."""
-
-    def __init__(self, mesh):
-        normals = mesh.compute_normals(cell_normals=True, point_normals=False,
-                                       auto_orient_normals=False, consistent_normals=True)
-        self.cell_normals = np.asarray(normals.cell_data["Normals"], dtype=float)
-        self._locator = vtk.vtkStaticCellLocator()
-        self._locator.SetDataSet(normals)
-        self._locator.BuildLocator()
-        points = np.asarray(mesh.points, dtype=float)
-        self.centre = (points.min(axis=0) + points.max(axis=0)) / 2
-        self.radius = float(np.max(np.linalg.norm(points - self.centre, axis=1))) * 1.001
-        self._points, self._ids = vtk.vtkPoints(), vtk.vtkIdList()
-        self._cell = vtk.vtkGenericCell()
-        self._lock = threading.Lock()
-
-    def candidates(self, origins: np.ndarray, directions: np.ndarray,
-                   lengths: np.ndarray) -> np.ndarray:
-        """Rays whose segment passes through the mesh's bounding sphere."""
-        to_centre = self.centre - origins
-        along = np.clip(np.sum(to_centre * directions, axis=-1), 0.0, lengths)
-        closest = origins + along[..., None] * directions
-        return np.linalg.norm(closest - self.centre, axis=-1) <= self.radius
-
-    def hits(self, origin: np.ndarray, direction: np.ndarray, length: float
-             ) -> tuple[np.ndarray, np.ndarray]:
-        """Sorted distances and cell ids of all crossings of one segment (duplicates merged)."""
-        with self._lock:
-            end = origin + length * direction
-            self._locator.IntersectWithLine(origin.tolist(), end.tolist(), 1e-9, self._points,
-                                            self._ids, self._cell)
-            n = self._points.GetNumberOfPoints()
-            if n == 0:
-                return np.empty(0), np.empty(0, dtype=np.int64)
-            pts = np.array([self._points.GetPoint(i) for i in range(n)])
-            ids = np.array([self._ids.GetId(i) for i in range(n)], dtype=np.int64)
-        s = (pts - origin) @ direction
-        order = np.argsort(s)
-        s, ids = s[order], ids[order]
-        keep = np.concatenate([[True], np.diff(s) > 1e-6])
-        return s[keep], ids[keep]
-
-    def first_hits(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
-                   *, on_progress: Callable[[float], None] | None = None) -> np.ndarray:
-        """Distance to the first crossing of each segment (inf where none).
-
-        ``on_progress(fraction)`` is called every `PROGRESS_RAYS` segments traced.
-        """
-        out = np.full(len(origins), np.inf)
-        candidates = np.flatnonzero(self.candidates(origins, directions, lengths))
-        for start in range(0, len(candidates), PROGRESS_RAYS):
-            for i in candidates[start:start + PROGRESS_RAYS]:
-                s, _ = self.hits(origins[i], directions[i], float(lengths[i]))
-                if s.size:
-                    out[i] = s[0]
-            if on_progress is not None:
-                on_progress(min(start + PROGRESS_RAYS, len(candidates)) / len(candidates))
-        return out
-
-
-def sphere_first_hits(origins: np.ndarray, directions: np.ndarray, centres: np.ndarray,
-                      radii: np.ndarray) -> np.ndarray:
-    """Distance along unit rays to the first of several spheres (inf where none)."""
-    best = np.full(origins.shape[:-1], np.inf)
-    for centre, radius in zip(centres, radii):
-        oc = origins - centre
-        b = np.sum(oc * directions, axis=-1)
-        disc = b * b - (np.sum(oc * oc, axis=-1) - radius * radius)
-        root = np.sqrt(np.clip(disc, 0.0, None))
-        s = np.where(-b - root > 0, -b - root, -b + root)
-        best = np.where((disc >= 0) & (s > 0) & (s < best), s, best)
-    return best
+#: The compiled loops of the precomputation (`_render_kernels`; None: the numpy passages).
+_lit_kernel, _nodes_kernel, _windows_kernel = (
+    LazyKernel("processing.rig._render_kernels", name, "LTSTUDIO_RENDER", "renderer loops")
+    for name in ("shadow_lit", "place_nodes", "cut_windows"))
 
 
 MAX_BENDS = 12              # refractions traced along one viewing path (index mismatch)
@@ -257,6 +185,14 @@ class ShadowTable:
 
     def lit(self, galvo: np.ndarray, fan: np.ndarray, path_mm: np.ndarray) -> np.ndarray:
         """Fraction (0…1, bilinear) of the neighbouring fan rays that reach ``path_mm``."""
+        kernel = _lit_kernel()
+        if kernel is not None:
+            galvo, fan, path_mm = np.broadcast_arrays(galvo, fan, path_mm)
+            out = np.empty(path_mm.shape)
+            kernel(*(np.ascontiguousarray(a, dtype=float).reshape(-1)
+                     for a in (galvo, fan, path_mm)), self.galvo0, self.galvo_step, self.fan0,
+                   self.fan_step, self.first_hit_mm, SHADOW_TOLERANCE_MM, out.reshape(-1))
+            return out
         n_g, n_f = self.first_hit_mm.shape
         gi = np.clip((galvo - self.galvo0) / self.galvo_step, 0.0, n_g - 1.000001)
         fj = np.clip((fan - self.fan0) / self.fan_step, 0.0, n_f - 1.000001)
@@ -515,37 +451,30 @@ class RigRenderer:
         intervals[:, 0, 1] = exit_mm
         candidates = np.flatnonzero(valid & intersector.candidates(o, d, exit_mm))
         crossings_done = self._stage("crossings", len(candidates))
-        for start in range(0, len(candidates), PROGRESS_RAYS):
+        if paths is None:
+            self._straight_crossings(intersector, candidates, exit_mm, opaque, first_hit,
+                                     hit_cell, intervals, crossings_done)
+        for start in range(0, len(candidates) if paths is not None else 0, PROGRESS_RAYS):
             for i in candidates[start:start + PROGRESS_RAYS]:
-                if paths is None:
-                    s, cells = intersector.hits(o[i], d[i], float(exit_mm[i]))
-                else:
-                    s, cells, bend_p, bend_d, exit_mm[i] = trace_path(
-                        intersector, o[i], d[i], float(exit_mm[i]), relative_index,
-                        g.tank.exit_distance)
-                    paths.bend_s[i, :len(s)] = s
-                    paths.bend_points[i, :len(s)] = bend_p
-                    paths.bend_directions[i, :len(s)] = bend_d
+                s, cells, bend_p, bend_d, exit_mm[i] = trace_path(
+                    intersector, o[i], d[i], float(exit_mm[i]), relative_index,
+                    g.tank.exit_distance)
+                paths.bend_s[i, :len(s)] = s
+                paths.bend_points[i, :len(s)] = bend_p
+                paths.bend_directions[i, :len(s)] = bend_d
                 if not s.size:
                     continue
                 first_hit[i], hit_cell[i] = s[0], cells[0]
-                if opaque:
-                    intervals[i, 0, 1] = s[0]
-                else:                              # liquid segments between the crossings
-                    bounds = np.concatenate([[0.0], s, [exit_mm[i]]])
-                    segments = bounds.reshape(-1, 2) if bounds.size % 2 == 0 else \
-                        np.concatenate([bounds, [exit_mm[i]]]).reshape(-1, 2)
-                    intervals[i] = 0.0
-                    for j, (a, b) in enumerate(segments[:MAX_INTERVALS]):
-                        intervals[i, j] = (a, b)
+                intervals[i] = _liquid_segments(s[None], np.array([len(s)]),
+                                                exit_mm[i:i + 1])[0]
             crossings_done(start + PROGRESS_RAYS)
         visible_end = np.where(opaque, np.minimum(first_hit, exit_mm), exit_mm)
         visible_end = np.where(valid, visible_end, 0.0)
         # galvo range seen by the camera: θ at the wall and at the visible end of each ray
         far_ends = (o + visible_end[:, None] * d) if paths is None else \
             paths.points(slice(None), o, d, visible_end)
-        ends = g.projector.sheet_coordinates(
-            np.concatenate([o[valid], far_ends[valid]]), g.n_liquid).galvo_rad
+        ends = g.projector.galvo_angles(np.concatenate([o[valid], far_ends[valid]]),
+                                        g.n_liquid)
         galvo_range = (float(ends.min()), float(ends.max())) if ends.size else (-0.2, 0.2)
         shadows_done = self._stage("shadows", 1)
         shadow = self._shadow_table(intersector, inclusions, galvo_range, shadows_done, opaque)
@@ -577,6 +506,25 @@ class RigRenderer:
                   len(candidates))
         return pre
 
+    def _straight_crossings(self, intersector: MeshIntersector, candidates: np.ndarray,
+                            exit_mm: np.ndarray, opaque: bool, first_hit: np.ndarray,
+                            hit_cell: np.ndarray, intervals: np.ndarray,
+                            crossings_done: Callable[[float], None]) -> None:
+        """The object's crossings along the straight viewing rays ``candidates``: the first
+        one (distance and cell) and the liquid intervals (up to the first, when opaque)."""
+        o, d = self.ray_origins[candidates], self.ray_directions[candidates]
+        s, cells, count = intersector.all_hits(
+            o, d, exit_mm[candidates],
+            on_progress=lambda f: crossings_done(f * len(candidates)))
+        crossed = count > 0
+        rows = candidates[crossed]
+        s, cells, count = s[crossed], cells[crossed], count[crossed]
+        first_hit[rows], hit_cell[rows] = s[:, 0], cells[:, 0]
+        if opaque:
+            intervals[rows, 0, 1] = s[:, 0]
+        else:
+            intervals[rows] = _liquid_segments(s, count, exit_mm[rows])
+
     def _precompute_block(self, pre: AnglePrecompute, block: slice, end: np.ndarray,
                           intervals: np.ndarray) -> None:
         g = self.geometry
@@ -586,9 +534,9 @@ class RigRenderer:
         # coarse θ(s) along each ray, made monotonic (it is, for both rig layouts)
         s_coarse = end[:, None] * np.linspace(0.0, 1.0, COARSE_SAMPLES)[None, :]
         pts = self._along(pre, block, o, d, s_coarse)
-        theta = g.projector.sheet_coordinates(pts, g.n_liquid).galvo_rad
-        grad_coarse = self._galvo_gradient_norm(pts.reshape(-1, 3), theta.reshape(-1)
-                                                ).reshape(theta.shape)
+        # θ and |∇θ| (forward differences of GRADIENT_STEP_MM) at the coarse samples
+        theta, grad_coarse = g.projector.galvo_angles(pts, g.n_liquid,
+                                                      gradient_step=GRADIENT_STEP_MM)
         theta = np.maximum.accumulate(theta, axis=1)
         lo, hi = theta[:, 0], theta[:, -1]
         span = np.where(hi - lo > 1e-9, hi - lo, 1e-9)
@@ -596,7 +544,10 @@ class RigRenderer:
         s_nodes = np.zeros((m, NODES))
         slope = np.full((m, NODES), 1e-9)
         grad_nodes = np.zeros((m, NODES))
-        for k in range(COARSE_SAMPLES - 1):
+        nodes_kernel = _nodes_kernel()
+        if nodes_kernel is not None:
+            nodes_kernel(theta, s_coarse, grad_coarse, targets, s_nodes, slope, grad_nodes)
+        for k in range(COARSE_SAMPLES - 1 if nodes_kernel is None else 0):
             t0, t1 = theta[:, k:k + 1], theta[:, k + 1:k + 2]
             inside = (targets >= t0) & (targets <= t1)
             dt = np.where(t1 - t0 > 1e-15, t1 - t0, 1e-15)
@@ -657,8 +608,13 @@ class RigRenderer:
             same = mid_lit == lit_lo
             s_lo, s_hi = np.where(same, s_mid, s_lo), np.where(same, s_hi, s_mid)
         edge = 0.5 * (s_lo + s_hi)
-        edge_theta = g.projector.sheet_coordinates(
-            self._along(pre, _rows_of(block, pix), o[pix], d[pix], edge), g.n_liquid).galvo_rad
+        edge_theta = g.projector.galvo_angles(
+            self._along(pre, _rows_of(block, pix), o[pix], d[pix], edge), g.n_liquid)
+        windows_kernel = _windows_kernel()
+        if windows_kernel is not None:
+            windows_kernel(rows, r_idx, edge_theta, ~lit_lo, lit[rows, 0], targets[rows, 0],
+                           targets[rows, -1], window_a, window_b)
+            return
         for r in np.unique(r_idx):
             p = rows[r]
             mine = r_idx == r
@@ -692,16 +648,6 @@ class RigRenderer:
         if pre.paths is None:
             return o + s[:, None] * d if s.ndim == 1 else o[:, None, :] + s[..., None] * d[:, None, :]
         return pre.paths.points(rows, o, d, s)
-
-    def _galvo_gradient_norm(self, points: np.ndarray, theta: np.ndarray,
-                             step: float = 0.02) -> np.ndarray:
-        """|∇θ| (rad/mm) of the sheet coordinate at points (θ given), forward differences."""
-        g = self.geometry
-        total = np.zeros(len(points))
-        for e in np.eye(3):
-            diff = g.projector.sheet_coordinates(points + step * e, g.n_liquid).galvo_rad - theta
-            total += (diff / step) ** 2
-        return np.sqrt(total)
 
     @staticmethod
     def _theta_at(s: np.ndarray, s_coarse: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -776,6 +722,23 @@ class RigRenderer:
         pre.speck_index = pixels.astype(np.int64)
         pre.speck_galvo = flux["galvo_rad"].astype(np.float32)
         pre.speck_amp = amp.astype(np.float32)
+
+
+def _liquid_segments(s: np.ndarray, count: np.ndarray, exit_mm: np.ndarray) -> np.ndarray:
+    """The liquid intervals ``(m, MAX_INTERVALS, 2)`` of viewing rays through a clear object:
+    from the wall to the first crossing, between the second and the third, …, the last one
+    to the far wall ``exit_mm``; ``s`` the sorted crossings (``(m, ≥ count)``), ``count``
+    their number (> 0). Unused intervals are (0, 0)."""
+    m, width = len(s), 2 * MAX_INTERVALS
+    bounds = np.repeat(exit_mm[:, None], width, axis=1).astype(float)
+    bounds[:, 0] = 0.0
+    inner = min(width - 1, s.shape[1])
+    taken = np.arange(inner)[None, :] < count[:, None]
+    bounds[:, 1:1 + inner] = np.where(taken, s[:, :inner], exit_mm[:, None])
+    segments = bounds.reshape(m, MAX_INTERVALS, 2)
+    pairs = (count + 3) // 2                   # [0, s…, exit] padded to an even length
+    return np.where((np.arange(MAX_INTERVALS)[None, :] < pairs[:, None])[..., None],
+                    segments, 0.0)
 
 
 def _rows_of(block: slice, local: np.ndarray) -> np.ndarray:

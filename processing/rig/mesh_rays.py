@@ -1,0 +1,243 @@
+"""Crossings of rays with the rig's triangle meshes and inclusion spheres.
+
+`MeshIntersector` answers, for line segments, where they cross a mesh: with the compiled
+grid walk of `_raytrace_kernels` (numba, many segments per call, both cores) when it is
+installed, else — and with ``LTSTUDIO_RENDER=numpy`` — segment by segment through VTK's
+`vtkStaticCellLocator`. Both give the same crossings (a test compares them on every built-in
+shape); the VTK path is the reference.
+"""
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import vtk
+
+from processing.compiled import LazyKernel
+
+PROGRESS_RAYS = 512         # rays between two progress reports of a ray-by-ray loop
+TRACE_CHUNK = 4096          # rays per call of the compiled walk (progress, both cores)
+WORKERS = max(1, min(4, os.cpu_count() or 1))
+HIT_CAPACITY = 16           # crossings kept per segment by `all_hits` (more: VTK answers)
+#: Grid cells per triangle of the compiled walk's grid, and its largest side in cells.
+CELLS_PER_TRIANGLE = 8
+MAX_GRID_SIDE = 128
+
+_segment_hits = LazyKernel("processing.rig._raytrace_kernels", "segment_hits",
+                           "LTSTUDIO_RENDER", "ray tracer")
+_build_grid = LazyKernel("processing.rig._raytrace_kernels", "build_grid",
+                         "LTSTUDIO_RENDER", "ray tracer")
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the compiled walk; seconds taken (0 without
+    numba). The studio calls this on a background thread at start."""
+    import time
+
+    import pyvista as pv
+
+    started = time.perf_counter()
+    if _segment_hits() is None:
+        return 0.0
+    box = MeshIntersector(pv.Cube().triangulate())
+    box.first_hits(np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([4.0]))
+    box.all_hits(np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([4.0]))
+    return time.perf_counter() - started
+
+
+class _Grid:
+    """The mesh's triangles (first vertex and two edges) binned into a uniform grid."""
+
+    def __init__(self, triangles: np.ndarray):
+        v0, v1, v2 = (np.ascontiguousarray(triangles[:, k]) for k in range(3))
+        self.v0 = v0
+        self.e1 = np.ascontiguousarray(v1 - v0)
+        self.e2 = np.ascontiguousarray(v2 - v0)
+        points = triangles.reshape(-1, 3)
+        low, high = points.min(axis=0), points.max(axis=0)
+        extent = high - low
+        largest = float(extent.max()) if extent.size else 1.0
+        pad = 1e-3 * max(largest, 1e-3)
+        low, extent = low - pad, extent + 2 * pad
+        cell = (float(np.prod(extent)) / (CELLS_PER_TRIANGLE * max(len(triangles), 1))) ** (1 / 3)
+        cell = max(cell, float(extent.max()) / MAX_GRID_SIDE)
+        self.dims = np.maximum(np.ceil(extent / cell), 1).astype(np.int64)
+        self.origin = low.astype(float)
+        self.cell = float(cell)
+        self.offsets, self.items = _build_grid()(self.v0, v1, v2, self.origin, self.cell,
+                                                 self.dims)
+
+    def trace(self, origins, directions, lengths, first_only: bool, capacity: int):
+        n = len(origins)
+        out_s = np.full((n, capacity), np.inf)
+        out_ids = np.full((n, capacity), -1, np.int64)
+        count = np.zeros(n, np.int64)
+        _segment_hits()(np.ascontiguousarray(origins, dtype=float),
+                        np.ascontiguousarray(directions, dtype=float),
+                        np.ascontiguousarray(lengths, dtype=float), self.v0, self.e1, self.e2,
+                        self.origin, self.cell, self.dims, self.offsets, self.items,
+                        first_only, out_s, out_ids, count)
+        return out_s, out_ids, count
+
+
+class MeshIntersector:
+    """All intersections of line segments with a triangle mesh."""
+
+    def __init__(self, mesh, *, compiled: bool = True):
+        normals = mesh.compute_normals(cell_normals=True, point_normals=False,
+                                       auto_orient_normals=False, consistent_normals=True)
+        self.cell_normals = np.asarray(normals.cell_data["Normals"], dtype=float)
+        self._locator = vtk.vtkStaticCellLocator()
+        self._locator.SetDataSet(normals)
+        self._locator.BuildLocator()
+        points = np.asarray(mesh.points, dtype=float)
+        self.centre = (points.min(axis=0) + points.max(axis=0)) / 2
+        self.radius = float(np.max(np.linalg.norm(points - self.centre, axis=1))) * 1.001
+        self._points, self._ids = vtk.vtkPoints(), vtk.vtkIdList()
+        self._cell = vtk.vtkGenericCell()
+        self._lock = threading.Lock()
+        self._grid: _Grid | None = None
+        if compiled and _segment_hits() is not None and normals.n_cells:
+            faces = normals.regular_faces if normals.is_all_triangles else None
+            if faces is not None:
+                self._grid = _Grid(np.asarray(normals.points, float)[faces])
+
+    @property
+    def compiled(self) -> bool:
+        """True when the compiled grid walk answers (else VTK, segment by segment)."""
+        return self._grid is not None
+
+    def candidates(self, origins: np.ndarray, directions: np.ndarray,
+                   lengths: np.ndarray) -> np.ndarray:
+        """Rays whose segment passes through the mesh's bounding sphere."""
+        to_centre = self.centre - origins
+        along = np.clip(np.sum(to_centre * directions, axis=-1), 0.0, lengths)
+        closest = origins + along[..., None] * directions
+        return np.linalg.norm(closest - self.centre, axis=-1) <= self.radius
+
+    def hits(self, origin: np.ndarray, direction: np.ndarray, length: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted distances and cell ids of all crossings of one segment (duplicates merged)."""
+        if self._grid is not None:
+            s, ids, count = self._grid.trace(np.asarray(origin, float)[None],
+                                             np.asarray(direction, float)[None],
+                                             np.array([float(length)]), False, HIT_CAPACITY)
+            if count[0] >= 0:
+                return s[0, :count[0]].copy(), ids[0, :count[0]].copy()
+        return self._vtk_hits(origin, direction, length)
+
+    def _vtk_hits(self, origin: np.ndarray, direction: np.ndarray, length: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            end = origin + length * direction
+            self._locator.IntersectWithLine(origin.tolist(), end.tolist(), 1e-9, self._points,
+                                            self._ids, self._cell)
+            n = self._points.GetNumberOfPoints()
+            if n == 0:
+                return np.empty(0), np.empty(0, dtype=np.int64)
+            pts = np.array([self._points.GetPoint(i) for i in range(n)])
+            ids = np.array([self._ids.GetId(i) for i in range(n)], dtype=np.int64)
+        s = (pts - origin) @ direction
+        order = np.argsort(s)
+        s, ids = s[order], ids[order]
+        keep = np.concatenate([[True], np.diff(s) > 1e-6])
+        return s[keep], ids[keep]
+
+    def all_hits(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, *,
+                 capacity: int = HIT_CAPACITY,
+                 on_progress: Callable[[float], None] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The crossings of many segments: distances ``(n, capacity)`` (sorted, ``inf``
+        beyond the count), cell ids (−1 there) and the count per segment.
+
+        A segment with more than ``capacity`` crossings keeps its first ``capacity``.
+        ``on_progress(fraction)`` is called as the segments are traced.
+        """
+        n = len(origins)
+        if self._grid is None:
+            out_s = np.full((n, capacity), np.inf)
+            out_ids = np.full((n, capacity), -1, np.int64)
+            count = np.zeros(n, np.int64)
+            for start in range(0, n, PROGRESS_RAYS):
+                for i in range(start, min(start + PROGRESS_RAYS, n)):
+                    s, ids = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
+                    k = min(len(s), capacity)
+                    out_s[i, :k], out_ids[i, :k], count[i] = s[:k], ids[:k], k
+                if on_progress is not None:
+                    on_progress(min(start + PROGRESS_RAYS, n) / n)
+            return out_s, out_ids, count
+        out_s, out_ids, count = self._traced(origins, directions, lengths, False, capacity,
+                                             on_progress)
+        for i in np.flatnonzero(count < 0):              # more crossings than the buffer
+            s, ids = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
+            k = min(len(s), capacity)
+            out_s[i], out_ids[i] = np.inf, -1
+            out_s[i, :k], out_ids[i, :k], count[i] = s[:k], ids[:k], k
+        return out_s, out_ids, count
+
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
+                   *, on_progress: Callable[[float], None] | None = None) -> np.ndarray:
+        """Distance to the first crossing of each segment (inf where none).
+
+        ``on_progress(fraction)`` is called as the segments are traced.
+        """
+        out = np.full(len(origins), np.inf)
+        candidates = np.flatnonzero(self.candidates(origins, directions, lengths))
+        if not len(candidates):
+            return out
+        if self._grid is not None:
+            s, _, count = self._traced(origins[candidates], directions[candidates],
+                                       lengths[candidates], True, 1, on_progress)
+            out[candidates] = np.where(count > 0, s[:, 0], np.inf)
+            return out
+        for start in range(0, len(candidates), PROGRESS_RAYS):
+            for i in candidates[start:start + PROGRESS_RAYS]:
+                s, _ = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
+                if s.size:
+                    out[i] = s[0]
+            if on_progress is not None:
+                on_progress(min(start + PROGRESS_RAYS, len(candidates)) / len(candidates))
+        return out
+
+    def _traced(self, origins, directions, lengths, first_only: bool, capacity: int,
+                on_progress):
+        """The compiled walk over chunks of segments, on `WORKERS` threads."""
+        n = len(origins)
+        out_s = np.empty((n, capacity))
+        out_ids = np.empty((n, capacity), np.int64)
+        count = np.empty(n, np.int64)
+        chunks = [slice(start, min(start + TRACE_CHUNK, n)) for start in range(0, n, TRACE_CHUNK)]
+        done = [0]
+        lock = threading.Lock()
+
+        def trace(chunk: slice) -> None:
+            out_s[chunk], out_ids[chunk], count[chunk] = self._grid.trace(
+                origins[chunk], directions[chunk], lengths[chunk], first_only, capacity)
+            if on_progress is not None:
+                with lock:
+                    done[0] += chunk.stop - chunk.start
+                    on_progress(done[0] / n)
+
+        if len(chunks) == 1:
+            trace(chunks[0])
+        else:
+            with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+                list(pool.map(trace, chunks))
+        return out_s, out_ids, count
+
+
+def sphere_first_hits(origins: np.ndarray, directions: np.ndarray, centres: np.ndarray,
+                      radii: np.ndarray) -> np.ndarray:
+    """Distance along unit rays to the first of several spheres (inf where none)."""
+    best = np.full(origins.shape[:-1], np.inf)
+    for centre, radius in zip(centres, radii):
+        oc = origins - centre
+        b = np.sum(oc * directions, axis=-1)
+        disc = b * b - (np.sum(oc * oc, axis=-1) - radius * radius)
+        root = np.sqrt(np.clip(disc, 0.0, None))
+        s = np.where(-b - root > 0, -b - root, -b + root)
+        best = np.where((disc >= 0) & (s > 0) & (s < best), s, best)
+    return best
