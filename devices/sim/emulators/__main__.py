@@ -21,8 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING)
     with PtyEmulator(create_firmware(args.name), link_path=args.link) as emulator:
-        print(emulator.port_path, flush=True)
-        try:
+        try:                              # Ctrl-C from the moment the path is out
+            print(emulator.port_path, flush=True)
             threading.Event().wait()
         except KeyboardInterrupt:
             pass
