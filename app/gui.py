@@ -52,19 +52,17 @@ def create_studio(profile_path: Path | None = None, tab: int | None = None,
 
 def _warm_up_kernels_in_background() -> threading.Thread:
     """Compile (or load from numba's cache) the detector's, the triangulation's and the
-    virtual rig's kernels (sheet map, ray tracer) on a daemon thread, so the studio starts
-    at once and no detection (or first rendered frame) waits for a compile."""
+    virtual rig's kernels (sheet map, ray tracer, frames) on a daemon thread, so the studio
+    starts at once and no detection (or first rendered frame) waits for a compile."""
     def run():
         from processing.calibration import triangulation
-        from processing.optics import projector
-        from processing.rig import mesh_rays
+        from processing.rig import render
         from processing.spacetime import median_jit
 
         try:
             median_jit.warm_up()
             triangulation.warm_up()
-            projector.warm_up()
-            mesh_rays.warm_up()
+            render.warm_up()
         except Exception:  # noqa: BLE001 - a failed compile only costs speed; say why
             log.exception("compiling the kernels failed; the numpy paths are used")
 

@@ -5,7 +5,9 @@ its sheet probe, the same adaptive plan the calibration wizard runs) on the virt
 the plan runner into a session, like ``ltstudio acquire``; the rig configuration goes into the
 stored profile (sim-camera settings), so ``ltstudio session resume`` rebuilds the same scene,
 and the ground truth into ``ground_truth.ply`` and the ``ground_truth`` attribute. ``bench``
-measures the renderer's speed.
+measures the renderer's speed: the compiled kernels are loaded first (``kernel_warm_up_s``, as
+the studio does at start), then per resolution a new renderer's first precomputation
+(``precompute_s``, the viewing rays included) and a sweep of frames.
 """
 from __future__ import annotations
 
@@ -233,12 +235,13 @@ def simulate_calibration(args: argparse.Namespace) -> int:
 def simulate_bench(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from processing.rig.render import RigRenderer
+    from processing.rig.render import RigRenderer, warm_up
 
     resolutions = [parse_resolution(r) for r in (args.resolution or ["640x480", "1280x960"])]
     galvo = np.radians(np.linspace(*GALVO_RANGE_DEG, args.frames))
+    # the studio compiles the kernels at start (in the background): not part of a sweep
     data: dict[str, Any] = {"frames": args.frames, "object": "sphere 40 mm, surface mode",
-                            "sweeps": []}
+                            "kernel_warm_up_s": round(warm_up(), 2), "sweeps": []}
     for width, height in resolutions:
         start = time.perf_counter()
         renderer = RigRenderer(SceneSetup(), width, height)
@@ -284,7 +287,8 @@ def _live_rate(seconds: float) -> dict[str, Any]:
 
 
 def _bench_text(data: dict[str, Any]) -> str:
-    lines = [f"{data['frames']}-frame sweep of a {data['object']}:"]
+    lines = [f"{data['frames']}-frame sweep of a {data['object']} (kernels loaded in "
+             f"{data['kernel_warm_up_s']:.1f} s first):"]
     for sweep in data["sweeps"]:
         lines.append(f"  {sweep['resolution']:>9}: {sweep['sweep_s']:.1f} s (precompute "
                      f"{sweep['precompute_s']:.1f} s, {sweep['frame_ms']:.1f} ms/frame)")

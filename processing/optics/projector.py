@@ -34,21 +34,6 @@ _tables: dict[tuple, np.ndarray] = {}
 _tables_lock = threading.Lock()
 
 
-def warm_up() -> float:
-    """Compile (or load from numba's cache) the compiled path; seconds taken (0 without
-    numba). The studio calls this on a background thread at start."""
-    import time
-
-    started = time.perf_counter()
-    if _kernel() is None:
-        return 0.0
-    wall = PlanarWall((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 5.0, 1.5)
-    projector = GalvoProjector((0.0, 0.0, -100.0), 0.0, 0.3, wall)
-    projector.sheet_coordinates(np.ones((COMPILED_MIN_POINTS, 3)), 1.33)
-    projector.galvo_angles(np.ones((COMPILED_MIN_POINTS, 3)), 1.33, gradient_step=0.02)
-    return time.perf_counter() - started
-
-
 @dataclass(frozen=True)
 class SheetCoordinates:
     """Per point: the sheet ray through it and where that ray entered the liquid."""

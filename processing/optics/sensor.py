@@ -9,7 +9,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from processing.compiled import LazyKernel
+
 SUPPORTED_BIT_DEPTHS = (12, 14)
+#: The compiled quantisation (None without numba or with ``LTSTUDIO_RENDER=numpy``).
+_quantise = LazyKernel("processing.optics._sensor_kernels", "quantise", "LTSTUDIO_RENDER",
+                       "sensor quantisation")
 
 
 @dataclass(frozen=True)
@@ -50,8 +55,17 @@ def expose(electrons: np.ndarray, sensor: SensorModel, rng: np.random.Generator)
     the same image.
     """
     mean = np.clip(np.asarray(electrons, dtype=np.float64), 0.0, None)
-    shot = rng.poisson(mean).astype(np.float32)
-    read = rng.standard_normal(mean.shape, dtype=np.float32) * np.float32(sensor.read_noise_e)
+    shot = rng.poisson(mean)
+    read = rng.standard_normal(mean.shape, dtype=np.float32)
+    kernel = _quantise()
+    if kernel is not None:
+        out = np.empty(mean.shape, np.uint16)
+        kernel(shot.reshape(-1), read.reshape(-1), np.float32(sensor.read_noise_e),
+               np.float32(sensor.gain_dn_per_e), np.float32(sensor.black_dn),
+               np.float32(sensor.max_dn), out.reshape(-1))
+        return out
+    shot = shot.astype(np.float32)
+    read = read * np.float32(sensor.read_noise_e)
     counts = (shot + read) * np.float32(sensor.gain_dn_per_e) + np.float32(sensor.black_dn)
     return np.clip(np.rint(counts), 0, sensor.max_dn).astype(np.uint16)
 

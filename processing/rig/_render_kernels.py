@@ -5,6 +5,8 @@ Each function does what a numpy passage of `processing.rig.render` does, with th
 floating-point operations in the same order, so the results are equal bit for bit (tests
 compare them); they only skip the temporaries and the Python loops.
 """
+import math
+
 import numba
 import numpy as np
 
@@ -98,3 +100,36 @@ def cut_windows(rows, edge_row, edge_theta, rising, lit_first, first_target, las
         for j in range(count):
             window_a[p, j] = out_a[j] if j < kept else 0.0
             window_b[p, j] = out_b[j] if j < kept else 0.0
+
+
+@numba.njit(nogil=True, cache=True)
+def sheet_signal(galvo, galvo_lo, galvo_span, nodes, window_a, window_b, sigma_galvo,
+                 erf_saturates, out):
+    """`RigRenderer._sheet_signal`'s bulk in float32, as numpy computes it: the nodes
+    interpolated at the sheet's θ (``galvo``, float32; ``nodes`` (NODES, N)) times
+    `sheet_window`."""
+    last = nodes.shape[0] - 1
+    top = np.float32(last - 0.0001)
+    one, half, zero = np.float32(1.0), np.float32(0.5), np.float32(0.0)
+    inv_sqrt2 = np.float32(1.0 / np.sqrt(2.0))
+    for i in range(galvo_lo.shape[0]):
+        f = (galvo - galvo_lo[i]) / galvo_span[i] * np.float32(last)
+        f = min(max(f, zero), top)
+        k = int(f)
+        w = np.float32(f - k)
+        value = nodes[k, i] * (one - w) + nodes[k + 1, i] * w
+        scale = inv_sqrt2 / sigma_galvo[i]
+        window = zero
+        for j in range(window_a.shape[1]):
+            a, b = window_a[i, j], window_b[i, j]
+            if not b > a:
+                continue
+            xa, xb = (a - galvo) * scale, (b - galvo) * scale
+            if abs(xa) >= erf_saturates and abs(xb) >= erf_saturates:
+                if xa < 0 and xb > 0:
+                    window += one
+            else:                   # erf in double, as scipy's float32 erf (math.erf of a
+                #                     float32 is erff here: a different rounding)
+                window += half * (np.float32(math.erf(np.float64(xb)))
+                                 - np.float32(math.erf(np.float64(xa))))
+        out[i] = value * window

@@ -32,22 +32,6 @@ _build_grid = LazyKernel("processing.rig._raytrace_kernels", "build_grid",
                          "LTSTUDIO_RENDER", "ray tracer")
 
 
-def warm_up() -> float:
-    """Compile (or load from numba's cache) the compiled walk; seconds taken (0 without
-    numba). The studio calls this on a background thread at start."""
-    import time
-
-    import pyvista as pv
-
-    started = time.perf_counter()
-    if _segment_hits() is None:
-        return 0.0
-    box = MeshIntersector(pv.Cube().triangulate())
-    box.first_hits(np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([4.0]))
-    box.all_hits(np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([4.0]))
-    return time.perf_counter() - started
-
-
 class _Grid:
     """The mesh's triangles (first vertex and two edges) binned into a uniform grid."""
 

@@ -69,15 +69,17 @@ BRIGHT_LINE_STRENGTH = 0.6  # diffusely scattered laser re-exciting dye right at
 ROOM_LIGHT = np.array([0.3, 0.8, -1.0]) / np.linalg.norm([0.3, 0.8, -1.0])
 #: |x| from which float32 erf(x) is exactly ±1 (from 3.92 on; checked by a test)
 ERF_SATURATES = np.float32(4.0)
+#: Frames from this many pixels compute the sheet's signal in two halves, one per core.
+FRAME_SPLIT_PIXELS = 500_000
 #: Share of a precomputation's time in each stage, for its progress (measured at 320×240 and
 #: 640×480 with the sphere and the dot target; every stage grows with the pixel count):
 #: viewing-ray crossings, the fan-ray shadow table, the per-pixel blocks; the surface terms
 #: and specks take the rest.
 STAGE_SHARES = {"crossings": 0.18, "shadows": 0.12, "blocks": 0.68}
 #: The compiled loops of the precomputation (`_render_kernels`; None: the numpy passages).
-_lit_kernel, _nodes_kernel, _windows_kernel = (
+_lit_kernel, _nodes_kernel, _windows_kernel, _signal_kernel = (
     LazyKernel("processing.rig._render_kernels", name, "LTSTUDIO_RENDER", "renderer loops")
-    for name in ("shadow_lit", "place_nodes", "cut_windows"))
+    for name in ("shadow_lit", "place_nodes", "cut_windows", "sheet_signal"))
 
 
 MAX_BENDS = 12              # refractions traced along one viewing path (index mismatch)
@@ -213,7 +215,8 @@ class AnglePrecompute:
 
     galvo_lo: np.ndarray       # (N,) θ of the first node
     galvo_span: np.ndarray     # (N,) θ range of the nodes (> 0)
-    nodes: np.ndarray          # (N, NODES) electrons per unit window at the reference exposure
+    nodes: np.ndarray          # (NODES, N) electrons per unit window at the reference exposure
+    #                            (node-major: a frame reads neighbouring pixels' nodes together)
     window_a: np.ndarray       # (N, J) lit θ-intervals [a, b] (a == b: unused)
     window_b: np.ndarray
     sigma_galvo: np.ndarray    # (N,) sheet σ in θ at the pixel
@@ -341,16 +344,23 @@ class RigRenderer:
 
     # frame evaluation -----------------------------------------------------------------------
     def _sheet_signal(self, pre: AnglePrecompute, galvo: float) -> np.ndarray:
-        f = (np.float32(galvo) - pre.galvo_lo) / pre.galvo_span * np.float32(NODES - 1)
-        f = np.clip(f, 0.0, NODES - 1.0001)
-        i0 = f.astype(np.int64)
-        w = (f - i0).astype(np.float32)
-        flat = pre.nodes.reshape(-1)
-        base = np.arange(len(i0)) * NODES + i0
-        value = flat[base] * (1 - w) + flat[base + 1] * w
-        scale = np.float32(1.0 / math.sqrt(2.0)) / pre.sigma_galvo
-        window = sheet_window(pre.window_a, pre.window_b, galvo, scale)
-        signal = value * window
+        kernel = _signal_kernel()
+        if kernel is not None:
+            signal = np.empty(pre.galvo_lo.shape, np.float32)
+            n = len(signal)
+
+            def part(rows: slice) -> None:
+                kernel(np.float32(galvo), pre.galvo_lo[rows], pre.galvo_span[rows],
+                       pre.nodes[:, rows], pre.window_a[rows], pre.window_b[rows],
+                       pre.sigma_galvo[rows], ERF_SATURATES, signal[rows])
+
+            if n < FRAME_SPLIT_PIXELS or WORKERS == 1:
+                part(slice(None))
+            else:                               # both cores: the kernel releases the GIL
+                half = n // 2
+                list(_frame_pool().map(part, (slice(0, half), slice(half, n))))
+        else:
+            signal = self._interpolated_window(pre, galvo)
         near = np.abs(pre.hit_galvo - galvo) < 5 * pre.sigma_galvo
         if near.any():
             d = (pre.hit_galvo[near] - galvo) / pre.sigma_galvo[near]
@@ -363,6 +373,20 @@ class RigRenderer:
             dark = ~bright
             signal[pre.speck_index[dark]] *= 1 + pre.speck_amp[dark] * profile[dark]
         return signal
+
+    @staticmethod
+    def _interpolated_window(pre: AnglePrecompute, galvo: float) -> np.ndarray:
+        """The nodes interpolated at the sheet's θ times `sheet_window` (float32; the numpy
+        passage of the compiled `_render_kernels.sheet_signal`)."""
+        f = (np.float32(galvo) - pre.galvo_lo) / pre.galvo_span * np.float32(NODES - 1)
+        f = np.clip(f, 0.0, NODES - 1.0001)
+        i0 = f.astype(np.int64)
+        w = (f - i0).astype(np.float32)
+        flat = pre.nodes.reshape(-1)
+        base = i0 * len(i0) + np.arange(len(i0))
+        value = flat[base] * (1 - w) + flat[base + len(i0)] * w
+        scale = np.float32(1.0 / math.sqrt(2.0)) / pre.sigma_galvo
+        return value * sheet_window(pre.window_a, pre.window_b, galvo, scale)
 
     # precomputation -------------------------------------------------------------------------
     def _set_activity(self, activity: tuple[str, float] | None) -> None:
@@ -417,20 +441,35 @@ class RigRenderer:
         margin = 0.02 * (hi - lo) + 1e-3
         galvo = np.linspace(lo - margin, hi + margin, n_g)
         fan = np.linspace(-g.projector.fan_half_angle_rad, g.projector.fan_half_angle_rad, n_f)
-        gg, ff = np.meshgrid(galvo, fan, indexing="ij")
-        rays = g.projector.rays_in_liquid(gg.ravel(), ff.ravel(), g.n_liquid)
-        origins = rays.inner_points
-        dirs = np.where(rays.valid[:, None], rays.liquid_directions, np.array([0.0, 0.0, 1.0]))
-        lengths = np.where(rays.valid, g.tank.exit_distance(origins, dirs), 0.0)
-        first = np.full(len(origins), np.inf)
         if opaque is None:
             opaque = self.setup.mode == "surface" or self.setup.target is not None
-        if opaque:                            # an opaque object (or target) stops the sheet
-            first = intersector.first_hits(origins, dirs, lengths, on_progress=on_progress)
-        if len(inclusions[1]):
-            first = np.minimum(first, sphere_first_hits(origins, dirs, *inclusions))
+        first = np.full((n_g, n_f), np.inf)
+        # galvo rows in chunks on the worker threads (numpy and the tracer release the GIL)
+        chunks = np.array_split(np.arange(n_g), min(n_g, 4 * WORKERS))
+        done, lock = [0], threading.Lock()
+
+        def trace(rows: np.ndarray) -> None:
+            gg, ff = np.meshgrid(galvo[rows], fan, indexing="ij")
+            rays = g.projector.rays_in_liquid(gg.ravel(), ff.ravel(), g.n_liquid)
+            origins = rays.inner_points
+            dirs = np.where(rays.valid[:, None], rays.liquid_directions,
+                            np.array([0.0, 0.0, 1.0]))
+            lengths = np.where(rays.valid, g.tank.exit_distance(origins, dirs), 0.0)
+            hits = np.full(len(origins), np.inf)
+            if opaque:                        # an opaque object (or target) stops the sheet
+                hits = intersector.first_hits(origins, dirs, lengths)
+            if len(inclusions[1]):
+                hits = np.minimum(hits, sphere_first_hits(origins, dirs, *inclusions))
+            first[rows] = hits.reshape(len(rows), n_f)
+            if on_progress is not None:
+                with lock:
+                    done[0] += len(rows)
+                    on_progress(done[0] / n_g)
+
+        with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+            list(pool.map(trace, chunks))
         return ShadowTable(float(galvo[0]), float(galvo[1] - galvo[0]), float(fan[0]),
-                           float(fan[1] - fan[0]), first.reshape(n_g, n_f))
+                           float(fan[1] - fan[0]), first)
 
     def _precompute(self, angle: float) -> AnglePrecompute:
         g, setup = self.geometry, self.setup
@@ -481,7 +520,7 @@ class RigRenderer:
         shadows_done(1)
         pre = AnglePrecompute(
             galvo_lo=np.zeros(n, np.float32), galvo_span=np.ones(n, np.float32),
-            nodes=np.zeros((n, NODES), np.float32),
+            nodes=np.zeros((NODES, n), np.float32),
             window_a=np.zeros((n, MAX_INTERVALS), np.float32),
             window_b=np.zeros((n, MAX_INTERVALS), np.float32),
             sigma_galvo=np.ones(n, np.float32), hit_galvo=np.full(n, np.nan, np.float32),
@@ -567,7 +606,7 @@ class RigRenderer:
         inv_cos = np.minimum(grad_nodes / np.abs(slope), 1.0 / MIN_COS)
         value = g.peak_electrons * smooth * inv_cos
         value[~valid] = 0.0
-        pre.nodes[block] = value.astype(np.float32)
+        pre.nodes[:, block] = value.T.astype(np.float32)
         pre.galvo_lo[block] = lo.astype(np.float32)
         pre.galvo_span[block] = span.astype(np.float32)
         pre.sigma_galvo[block] = np.maximum(g.sheet_sigma_mm * grad_norm, 1e-9).astype(np.float32)
@@ -741,6 +780,19 @@ def _liquid_segments(s: np.ndarray, count: np.ndarray, exit_mm: np.ndarray) -> n
                     segments, 0.0)
 
 
+_frame_executor: ThreadPoolExecutor | None = None
+_frame_executor_lock = threading.Lock()
+
+
+def _frame_pool() -> ThreadPoolExecutor:
+    """Two threads shared by every renderer for the halves of a large frame."""
+    global _frame_executor
+    with _frame_executor_lock:
+        if _frame_executor is None:
+            _frame_executor = ThreadPoolExecutor(2, "rig-frame")
+        return _frame_executor
+
+
 def _rows_of(block: slice, local: np.ndarray) -> np.ndarray:
     """Pixel indices of the rows ``local`` of a block."""
     return (block.start or 0) + local
@@ -749,6 +801,29 @@ def _rows_of(block: slice, local: np.ndarray) -> np.ndarray:
 def _degrees_text(angle_rad: float) -> str:
     """``3.14159…`` → ``"180"``, ``0.3927`` → ``"22.5"`` (never ``"-0"``)."""
     return f"{round(math.degrees(angle_rad), 1) + 0.0:g}"
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every compiled kernel of the virtual rig — the
+    sheet map, the ray tracer, the precomputation's loops, the frame's interpolation (both
+    layouts) and the sensor's quantisation — by rendering a tiny frame; seconds taken (0
+    without numba). The studio and the benchmarks call this before the rig's first frame."""
+    import time
+
+    from processing.rig.scene import SceneSetup
+
+    started = time.perf_counter()
+    if _signal_kernel() is None:
+        return 0.0
+    renderer = RigRenderer(SceneSetup(), 48, 36)
+    renderer.frame(0.0, 0.0, np.random.default_rng(0))
+    pre = renderer.precompute(0.0)
+    halves = slice(0, len(pre.galvo_lo) // 2)          # the split frame's strided views
+    _signal_kernel()(np.float32(0.0), pre.galvo_lo[halves], pre.galvo_span[halves],
+                     pre.nodes[:, halves], pre.window_a[halves], pre.window_b[halves],
+                     pre.sigma_galvo[halves], ERF_SATURATES,
+                     np.empty(halves.stop, np.float32))
+    return time.perf_counter() - started
 
 
 # --- shared renderers ---------------------------------------------------------------------

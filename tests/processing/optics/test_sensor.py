@@ -39,3 +39,21 @@ def test_beer_lambert():
 def test_bad_bit_depth_is_rejected():
     with pytest.raises(ValueError, match="bit_depth"):
         SensorModel(bit_depth=10)
+
+
+@pytest.mark.parametrize("bit_depth", [12, 14])
+def test_the_compiled_quantisation_equals_numpy_bit_for_bit(bit_depth, monkeypatch):
+    from processing.optics import sensor as module
+
+    assert module._quantise() is not None
+    model = SensorModel(bit_depth=bit_depth, read_noise_e=40.0, black_level_dn=0)
+    rng = np.random.default_rng(2)
+    # dark, mid-scale, past full well (clipped) and negative means (clipped to 0)
+    electrons = np.concatenate([rng.uniform(-5, 30, 50_000), rng.uniform(0, 25_000, 50_000),
+                                np.full(1000, 40_000.0)]).astype(np.float32).reshape(101, -1)
+    fast = expose(electrons, model, np.random.default_rng([3, 1]))
+    monkeypatch.setenv("LTSTUDIO_RENDER", "numpy")
+    slow = expose(electrons, model, np.random.default_rng([3, 1]))
+    assert fast.dtype == slow.dtype == np.uint16 and fast.shape == electrons.shape
+    assert np.array_equal(fast, slow)
+    assert fast.min() == 0 and fast.max() == model.max_dn                # both clips hit

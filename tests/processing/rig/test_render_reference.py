@@ -63,8 +63,13 @@ def render_scene(scene: dict) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize("name", sorted(SCENES))
-def test_frames_are_bit_identical_to_the_renderer_before_the_speedup(name):
+def test_frames_are_bit_identical_to_the_renderer_before_the_speedup(name, path, monkeypatch):
+    """Both paths: the compiled kernels (ray tracer, sheet map, the precomputation's loops,
+    the frame's interpolation) and, with ``LTSTUDIO_RENDER=numpy``, the numpy passages."""
+    if path == "numpy":
+        monkeypatch.setenv("LTSTUDIO_RENDER", "numpy")
     reference = np.load(REFERENCE)
     rendered = render_scene(SCENES[name])
     for key, value in rendered.items():
@@ -108,6 +113,34 @@ def test_sheet_window_equals_the_direct_sum_bit_for_bit():
         # not vacuous: some pixels inside a window, some on an edge, some outside
         assert (window == 1).sum() > 1000 and ((window > 0) & (window < 1)).sum() > 1000
         assert (window == 0).sum() > 1000
+
+
+def test_the_compiled_frame_interpolation_equals_the_numpy_passage_bit_for_bit():
+    from types import SimpleNamespace
+
+    from processing.rig.render import NODES, RigRenderer, _signal_kernel
+
+    assert _signal_kernel() is not None
+    rng = np.random.default_rng(5)
+    n, j = 100_000, 4
+    a = rng.uniform(-0.2, 0.2, (n, j)).astype(np.float32)
+    b = (a + rng.exponential(0.05, (n, j))).astype(np.float32)
+    b[rng.random((n, j)) < 0.3] = 0.0                             # some unused
+    pre = SimpleNamespace(
+        galvo_lo=rng.uniform(-0.3, 0.0, n).astype(np.float32),
+        galvo_span=rng.uniform(1e-3, 0.4, n).astype(np.float32),
+        nodes=rng.uniform(0.0, 5000.0, (NODES, n)).astype(np.float32), window_a=a,
+        window_b=b, sigma_galvo=rng.uniform(1e-4, 5e-3, n).astype(np.float32))
+    for galvo in (-0.31, -0.1, 0.0371, 0.2):
+        expected = RigRenderer._interpolated_window(pre, galvo)
+        out = np.empty(n, np.float32)
+        _signal_kernel()(np.float32(galvo), pre.galvo_lo, pre.galvo_span, pre.nodes, a, b,
+                         pre.sigma_galvo, ERF_SATURATES, out)
+        assert np.array_equal(out, expected), galvo
+        if galvo < -0.2:                                          # before every window
+            assert not out.any()
+        else:                                                     # some on a window's edge
+            assert ((out > 0) & (out < pre.nodes.min(axis=0) * 0.99)).sum() > 1000
 
 
 def _write_reference() -> None:
