@@ -91,6 +91,93 @@ def _as_stored(o0, o1, o2, d0, d1, d2, s):
 
 
 @numba.njit(nogil=True, cache=True)
+def _walk(o0, o1, o2, d0, d1, d2, length, v0, e1, e2, grid_origin, cell, dims, offsets,
+          items, first_only, found_s, found_id):
+    """The crossings of one segment (each triangle once, unsorted) into ``found_s`` and
+    ``found_id``: their number, or −1 when more than fit."""
+    nx, ny = dims[0], dims[1]
+    # clip the segment to the grid's box (slabs)
+    t_in, t_out = 0.0, length
+    for a in range(3):
+        o = o0 if a == 0 else (o1 if a == 1 else o2)
+        d = d0 if a == 0 else (d1 if a == 1 else d2)
+        lo = grid_origin[a]
+        hi = grid_origin[a] + dims[a] * cell
+        if d == 0.0:
+            if o < lo or o > hi:
+                return 0
+        else:
+            ta, tb = (lo - o) / d, (hi - o) / d
+            if ta > tb:
+                ta, tb = tb, ta
+            t_in, t_out = max(t_in, ta), min(t_out, tb)
+    if t_in > t_out:
+        return 0
+    # the starting cell and the walk's state per axis
+    index = np.empty(3, np.int64)
+    step = np.empty(3, np.int64)
+    t_max = np.empty(3)
+    t_delta = np.empty(3)
+    for a in range(3):
+        o = o0 if a == 0 else (o1 if a == 1 else o2)
+        d = d0 if a == 0 else (d1 if a == 1 else d2)
+        i = int(math.floor((o + t_in * d - grid_origin[a]) / cell))
+        i = min(max(i, 0), dims[a] - 1)
+        index[a] = i
+        if d > 0.0:
+            step[a], t_max[a], t_delta[a] = 1, (grid_origin[a] + (i + 1) * cell - o) / d, cell / d
+        elif d < 0.0:
+            step[a], t_max[a], t_delta[a] = -1, (grid_origin[a] + i * cell - o) / d, -cell / d
+        else:
+            step[a], t_max[a], t_delta[a] = 0, math.inf, math.inf
+    n_found = 0
+    best = math.inf
+    while True:
+        c = index[0] + nx * (index[1] + ny * index[2])
+        for k in range(offsets[c], offsets[c + 1]):
+            t = items[k]
+            s = _crossing(o0, o1, o2, d0, d1, d2, t, v0, e1, e2)
+            if not (s >= 0.0 and s <= length):
+                continue
+            known = False
+            for m in range(n_found):
+                if found_id[m] == t:
+                    known = True
+                    break
+            if known:
+                continue
+            if n_found == found_s.shape[0]:
+                return -1
+            found_s[n_found], found_id[n_found] = s, t
+            n_found += 1
+            best = min(best, s)
+        a = 0
+        if t_max[1] < t_max[a]:
+            a = 1
+        if t_max[2] < t_max[a]:
+            a = 2
+        t_next = t_max[a]
+        if t_next > t_out or (first_only and best <= t_next):
+            return n_found
+        index[a] += step[a]
+        if index[a] < 0 or index[a] >= dims[a]:
+            return n_found
+        t_max[a] += t_delta[a]
+
+
+@numba.njit(nogil=True, cache=True)
+def _sort(found_s, other, n):
+    """Insertion sort of the first ``n`` crossings by distance (a handful per ray)."""
+    for m in range(1, n):
+        s, t = found_s[m], other[m]
+        j = m - 1
+        while j >= 0 and found_s[j] > s:
+            found_s[j + 1], other[j + 1] = found_s[j], other[j]
+            j -= 1
+        found_s[j + 1], other[j + 1] = s, t
+
+
+@numba.njit(nogil=True, cache=True)
 def segment_hits(origins, directions, lengths, v0, e1, e2, grid_origin, cell, dims,
                  offsets, items, first_only, out_s, out_ids, out_count):
     """Crossings of segments ``origins[i] + s·directions[i]``, 0 ≤ s ≤ ``lengths[i]``
@@ -101,108 +188,21 @@ def segment_hits(origins, directions, lengths, v0, e1, e2, grid_origin, cell, di
     ``first_only``: only the nearest crossing (the walk stops once no nearer one can come).
     """
     capacity = out_s.shape[1]
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    hi0 = grid_origin[0] + nx * cell
-    hi1 = grid_origin[1] + ny * cell
-    hi2 = grid_origin[2] + nz * cell
     found_s = np.empty(4 * capacity + 8)
     found_id = np.empty(4 * capacity + 8, np.int64)
     for r in range(origins.shape[0]):
-        out_count[r] = 0
         o0, o1, o2 = origins[r, 0], origins[r, 1], origins[r, 2]
         d0, d1, d2 = directions[r, 0], directions[r, 1], directions[r, 2]
-        length = lengths[r]
-        # clip the segment to the grid's box (slabs)
-        t_in, t_out = 0.0, length
-        inside = True
-        for a in range(3):
-            o = o0 if a == 0 else (o1 if a == 1 else o2)
-            d = d0 if a == 0 else (d1 if a == 1 else d2)
-            lo = grid_origin[a]
-            hi = hi0 if a == 0 else (hi1 if a == 1 else hi2)
-            if d == 0.0:
-                if o < lo or o > hi:
-                    inside = False
-            else:
-                ta, tb = (lo - o) / d, (hi - o) / d
-                if ta > tb:
-                    ta, tb = tb, ta
-                t_in, t_out = max(t_in, ta), min(t_out, tb)
-        if not inside or t_in > t_out:
-            continue
-        # the starting cell and the walk's state per axis
-        cell_index = np.empty(3, np.int64)
-        step = np.empty(3, np.int64)
-        t_max = np.empty(3)
-        t_delta = np.empty(3)
-        for a in range(3):
-            o = o0 if a == 0 else (o1 if a == 1 else o2)
-            d = d0 if a == 0 else (d1 if a == 1 else d2)
-            i = int(math.floor((o + t_in * d - grid_origin[a]) / cell))
-            i = min(max(i, 0), dims[a] - 1)
-            cell_index[a] = i
-            if d > 0.0:
-                step[a] = 1
-                t_max[a] = (grid_origin[a] + (i + 1) * cell - o) / d
-                t_delta[a] = cell / d
-            elif d < 0.0:
-                step[a] = -1
-                t_max[a] = (grid_origin[a] + i * cell - o) / d
-                t_delta[a] = -cell / d
-            else:
-                step[a] = 0
-                t_max[a] = math.inf
-                t_delta[a] = math.inf
-        n_found = 0
-        overflow = False
-        best = math.inf
-        while True:
-            c = cell_index[0] + nx * (cell_index[1] + ny * cell_index[2])
-            for k in range(offsets[c], offsets[c + 1]):
-                t = items[k]
-                s = _crossing(o0, o1, o2, d0, d1, d2, t, v0, e1, e2)
-                if not (s >= 0.0 and s <= length):
-                    continue
-                known = False
-                for m in range(n_found):
-                    if found_id[m] == t:
-                        known = True
-                        break
-                if known:
-                    continue
-                if n_found == found_s.shape[0]:
-                    overflow = True
-                    break
-                found_s[n_found] = _as_stored(o0, o1, o2, d0, d1, d2, s)
-                found_id[n_found] = t
-                n_found += 1
-                best = min(best, s)
-            if overflow:
-                break
-            a = 0
-            if t_max[1] < t_max[a]:
-                a = 1
-            if t_max[2] < t_max[a]:
-                a = 2
-            t_next = t_max[a]
-            if t_next > t_out or (first_only and best <= t_next):
-                break
-            cell_index[a] += step[a]
-            if cell_index[a] < 0 or cell_index[a] >= dims[a]:
-                break
-            t_max[a] += t_delta[a]
-        if overflow:
+        n_found = _walk(o0, o1, o2, d0, d1, d2, lengths[r], v0, e1, e2, grid_origin, cell,
+                        dims, offsets, items, first_only, found_s, found_id)
+        if n_found < 0:
             out_count[r] = -1
             continue
-        # sort by distance (insertion: a handful of crossings), then merge near-duplicates
-        for m in range(1, n_found):
-            s, t = found_s[m], found_id[m]
-            j = m - 1
-            while j >= 0 and found_s[j] > s:
-                found_s[j + 1], found_id[j + 1] = found_s[j], found_id[j]
-                j -= 1
-            found_s[j + 1], found_id[j + 1] = s, t
+        for m in range(n_found):
+            found_s[m] = _as_stored(o0, o1, o2, d0, d1, d2, found_s[m])
+        _sort(found_s, found_id, n_found)
         kept = 0
+        overflow = False
         for m in range(n_found):
             if m > 0 and not (found_s[m] - found_s[m - 1] > MERGE_MM):
                 continue
@@ -214,3 +214,91 @@ def segment_hits(origins, directions, lengths, v0, e1, e2, grid_origin, cell, di
             out_s[r, kept], out_ids[r, kept] = found_s[m], found_id[m]
             kept += 1
         out_count[r] = -1 if overflow else kept
+
+
+@numba.njit(nogil=True, cache=True)
+def _in_a_face_plane(o0, o1, o2, d0, d1, d2, length, v0, e1, e2, grid_origin, cell, dims,
+                     offsets, items, tolerance):
+    """True when the segment runs within ``tolerance`` in the plane of a triangle of a cell
+    it passes (its points there lie on the surface: neither inside nor outside)."""
+    probe_s = np.empty(1)
+    probe_id = np.empty(1, np.int64)
+    nx, ny = dims[0], dims[1]
+    steps = int(length / cell) + 2
+    for q in range(steps + 1):
+        s = min(q * cell, length)
+        i = int(math.floor((o0 + s * d0 - grid_origin[0]) / cell))
+        j = int(math.floor((o1 + s * d1 - grid_origin[1]) / cell))
+        k = int(math.floor((o2 + s * d2 - grid_origin[2]) / cell))
+        if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+            continue
+        c = i + nx * (j + ny * k)
+        for m in range(offsets[c], offsets[c + 1]):
+            t = items[m]
+            n0 = e1[t, 1] * e2[t, 2] - e1[t, 2] * e2[t, 1]
+            n1 = e1[t, 2] * e2[t, 0] - e1[t, 0] * e2[t, 2]
+            n2 = e1[t, 0] * e2[t, 1] - e1[t, 1] * e2[t, 0]
+            norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            if norm == 0.0:
+                continue
+            along = abs(n0 * d0 + n1 * d1 + n2 * d2) / norm
+            off = abs(n0 * (o0 - v0[t, 0]) + n1 * (o1 - v0[t, 1]) + n2 * (o2 - v0[t, 2])) / norm
+            if along <= 1e-12 and off <= tolerance:
+                return True
+    return False
+
+
+@numba.njit(nogil=True, cache=True)
+def row_occupancy(origins, direction, first, step, count, v0, e1, e2, grid_origin, cell,
+                  dims, offsets, items, tolerance, out, unknown):
+    """Inside (True) or outside of the points ``origins[r] + (first + i·step)·direction``,
+    i < ``count``, of a closed mesh whose triangles are wound outward (e1 × e2 points out).
+
+    The crossings of each row from ``origins[r]`` (outside the mesh) count +1 where it enters
+    and −1 where it leaves; crossings of one sign within ``tolerance`` of the previous one of
+    that sign are one crossing (a shared edge or vertex), and a touch (+1 and −1 at one
+    place) cancels. A point is inside where the crossings before it sum to more than 0.
+    ``unknown[r]``: row r is not decided — it crossed more triangles than the buffer holds,
+    a point of it lies on a crossing, or it runs in the plane of a face (points on the
+    surface, for which the caller asks the signed distance)."""
+    d0, d1, d2 = direction[0], direction[1], direction[2]
+    length = first + step * count
+    found_s = np.empty(256)
+    found_id = np.empty(256, np.int64)
+    sign = np.empty(256, np.int64)
+    for r in range(origins.shape[0]):
+        for i in range(count):
+            out[r, i] = False
+        n_found = _walk(origins[r, 0], origins[r, 1], origins[r, 2], d0, d1, d2, length, v0,
+                        e1, e2, grid_origin, cell, dims, offsets, items, False, found_s,
+                        found_id)
+        unknown[r] = n_found < 0 or _in_a_face_plane(
+            origins[r, 0], origins[r, 1], origins[r, 2], d0, d1, d2, length, v0, e1, e2,
+            grid_origin, cell, dims, offsets, items, tolerance)
+        if n_found <= 0 or unknown[r]:
+            continue
+        for m in range(n_found):
+            t = found_id[m]
+            n0 = e1[t, 1] * e2[t, 2] - e1[t, 2] * e2[t, 1]
+            n1 = e1[t, 2] * e2[t, 0] - e1[t, 0] * e2[t, 2]
+            n2 = e1[t, 0] * e2[t, 1] - e1[t, 1] * e2[t, 0]
+            sign[m] = 1 if n0 * d0 + n1 * d1 + n2 * d2 < 0 else -1
+        _sort(found_s, sign, n_found)
+        depth, m = 0, 0
+        last_in, last_out = -math.inf, -math.inf
+        for i in range(count):
+            x = first + i * step
+            for q in range(n_found):
+                if abs(found_s[q] - x) <= tolerance:
+                    unknown[r] = True       # the point is on the surface
+            while m < n_found and found_s[m] < x:
+                if sign[m] > 0:
+                    if found_s[m] - last_in > tolerance:
+                        depth += 1
+                    last_in = found_s[m]
+                else:
+                    if found_s[m] - last_out > tolerance:
+                        depth -= 1
+                    last_out = found_s[m]
+                m += 1
+            out[r, i] = depth > 0

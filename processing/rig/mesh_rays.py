@@ -30,6 +30,10 @@ _segment_hits = LazyKernel("processing.rig._raytrace_kernels", "segment_hits",
                            "LTSTUDIO_RENDER", "ray tracer")
 _build_grid = LazyKernel("processing.rig._raytrace_kernels", "build_grid",
                          "LTSTUDIO_RENDER", "ray tracer")
+_row_occupancy = LazyKernel("processing.rig._raytrace_kernels", "row_occupancy",
+                            "LTSTUDIO_RENDER", "ray tracer")
+#: Crossings of one sign this close along a row are one (a shared edge or vertex).
+SAME_CROSSING_MM = 1e-7
 
 
 class _Grid:
@@ -65,6 +69,32 @@ class _Grid:
                         self.origin, self.cell, self.dims, self.offsets, self.items,
                         first_only, out_s, out_ids, count)
         return out_s, out_ids, count
+
+
+def rows_inside(mesh, starts: np.ndarray, direction: np.ndarray, step: float, count: int
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Which of the points ``starts[r] + i·step·direction`` (i < ``count``) lie inside the
+    closed triangle ``mesh``: ``(inside (rows, count), undecided rows)``, by the signed
+    crossings of each row with the mesh (compiled; None without numba — the caller then asks
+    a signed distance). A row whose crossings overflow the kernel's buffer is undecided."""
+    if _row_occupancy() is None or not mesh.n_cells:
+        return None
+    oriented = mesh.triangulate().compute_normals(cell_normals=True, point_normals=False,
+                                                  auto_orient_normals=True,
+                                                  consistent_normals=True)
+    grid = _Grid(np.asarray(oriented.points, float)[oriented.regular_faces])
+    direction = np.asarray(direction, float) / np.linalg.norm(direction)
+    starts = np.ascontiguousarray(starts, dtype=float).reshape(-1, 3)
+    # start every row outside the mesh's box: back off by the farthest start's reach
+    low, high = grid.origin, grid.origin + grid.dims * grid.cell
+    centre, radius = (low + high) / 2, float(np.linalg.norm(high - low)) / 2
+    back = float(np.max(np.linalg.norm(starts - centre, axis=1), initial=0.0)) + radius + 1.0
+    inside = np.empty((len(starts), count), bool)
+    unknown = np.empty(len(starts), bool)
+    _row_occupancy()(starts - back * direction, direction, back, float(step), int(count),
+                     grid.v0, grid.e1, grid.e2, grid.origin, grid.cell, grid.dims,
+                     grid.offsets, grid.items, SAME_CROSSING_MM, inside, unknown)
+    return inside, unknown
 
 
 class MeshIntersector:

@@ -7,7 +7,8 @@ shape (torus, goblet, die, mesh files) as its closed mounted mesh (signed distan
 it by ``angle_rad`` (`shapes.turntable_rotation`).
 
 `true_signed_distance` — mm to the true surface, negative inside; `true_occupancy` — the true
-solid voxelised by inside tests at voxel centres; `volume_ground_truth` — the scores of a
+solid voxelised by inside tests at voxel centres (a mesh solid row by row from the signs of
+its crossings with the compiled ray tracer, `mesh_rays.rows_inside`, when numba is there); `volume_ground_truth` — the scores of a
 reconstructed occupancy volume and its isosurface (the ``ground_truth`` of ``ltstudio
 reconstruct volume`` on simulated sessions). Grids are (z, y, x) arrays whose voxel [0, 0, 0]
 has its centre at ``origin_mm`` = (x0, y0, z0) (world mm), spaced ``voxel_mm``. Pure numpy and
@@ -127,6 +128,10 @@ def true_occupancy(setup: SceneSetup, shape: tuple[int, int, int], origin_mm,
     only those within reach of it are tested one by one.
     """
     _check_grid(shape, origin_mm, voxel_mm)
+    if _solid(setup) == "mesh":
+        occupancy = _mesh_occupancy(setup, shape, origin_mm, voxel_mm, angle_rad)
+        if occupancy is not None:
+            return occupancy
     f = COARSE_FACTOR
     coarse = true_signed_distance(setup, _grid_points(shape, origin_mm, voxel_mm, f), angle_rad)
     # a coarse sample decides its f³ block when the surface is farther than the block's reach
@@ -142,6 +147,30 @@ def true_occupancy(setup: SceneSetup, shape: tuple[int, int, int], origin_mm,
                            origin[2] + k * voxel_mm], axis=-1)
         occupancy[k, j, i] = true_signed_distance(setup, points, angle_rad) < 0
     return occupancy
+
+
+def _mesh_occupancy(setup: SceneSetup, shape: tuple[int, int, int], origin_mm,
+                    voxel_mm: float, angle_rad: float) -> np.ndarray | None:
+    """A mesh solid voxelised row by row along x by the signed crossings of each row
+    (`mesh_rays.rows_inside`, compiled); rows it cannot decide by the signed distance.
+    None without the compiled kernels."""
+    from processing.rig.mesh_rays import rows_inside
+
+    nz, ny, nx = shape
+    origin = np.asarray(origin_mm, float)
+    k, j = np.meshgrid(np.arange(nz), np.arange(ny), indexing="ij")
+    starts = np.stack([np.full(k.shape, origin[0]), origin[1] + j * voxel_mm,
+                       origin[2] + k * voxel_mm], axis=-1).reshape(-1, 3)
+    along = _to_object_frame(np.array([[1.0, 0.0, 0.0]]), angle_rad)[0]
+    answer = rows_inside(setup.mounted_mesh(), _to_object_frame(starts, angle_rad), along,
+                         voxel_mm, nx)
+    if answer is None:
+        return None
+    inside, unknown = answer
+    for row in np.flatnonzero(unknown):
+        points = starts[row] + np.arange(nx)[:, None] * np.array([voxel_mm, 0.0, 0.0])
+        inside[row] = true_signed_distance(setup, points, angle_rad) < 0
+    return inside.reshape(nz, ny, nx)
 
 
 def _object_box(setup: SceneSetup, angle_rad: float) -> tuple[np.ndarray, np.ndarray]:

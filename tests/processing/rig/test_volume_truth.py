@@ -131,3 +131,37 @@ def test_a_mesh_object_uses_its_mesh_signed_distance():
     setup = SceneSetup(object="torus", size_mm=28.0)       # ring 10 mm, tube 4 mm
     points = np.array([[0.0, 14.0, 0.0], [10.0, 14.0, 0.0], [10.0, 14.0, 4.0]])
     assert true_signed_distance(setup, points) == pytest.approx([6.0, -4.0, 0.0], abs=0.02)
+
+
+@pytest.mark.parametrize("shape, size, angle", [("torus", 40.0, 0.3), ("goblet", 30.0, 1.0),
+                                                 ("die", 20.0, 0.0), ("die", 20.0, 0.7),
+                                                 ("cylinder", 20.0, 0.0)])
+def test_a_mesh_solid_voxelised_by_crossings_equals_the_signed_distance_test(
+        shape, size, angle, monkeypatch):
+    """The compiled row-by-row voxelisation (signs of each row's crossings) against the
+    signed-distance test of every voxel (VTK), including grids whose rows run in faces of the
+    die and of the goblet's foot (points on the surface: the signed distance decides)."""
+    from processing.rig import volume_truth
+
+    setup = SceneSetup(object=shape, size_mm=size, mode="volume")
+    grid = (int((size + 2) / 0.25),) * 3
+    origin = (-size / 2 - 1, -1.0, -size / 2 - 1)            # y = 0 (the foot) on the grid
+    fast = true_occupancy(setup, grid, origin, 0.25, angle)
+    monkeypatch.setattr(volume_truth, "_mesh_occupancy", lambda *args: None)
+    slow = true_occupancy(setup, grid, origin, 0.25, angle)
+    assert np.array_equal(fast, slow)
+    assert 0.05 * fast.size < fast.sum() < 0.9 * fast.size
+
+
+def test_rows_that_cannot_be_decided_are_said_so():
+    from processing.rig.mesh_rays import rows_inside
+
+    cube = pv.Cube(center=(0.0, 0.0, 0.0), x_length=2.0, y_length=2.0, z_length=2.0)
+    starts = np.array([[-3.05, 0.1, 0.2],         # through the middle: decided
+                       [-3.05, 1.0, 0.3],         # in the top face's plane: on the surface
+                       [-3.05, 0.5, 0.5],         # decided
+                       [-3.0, 0.5, 0.5]])         # points on the faces x = ±1
+    inside, unknown = rows_inside(cube, starts, np.array([1.0, 0.0, 0.0]), 0.5, 13)
+    assert list(unknown) == [False, True, False, True]
+    expected = (np.abs(-3.05 + 0.5 * np.arange(13)) < 1.0)
+    assert np.array_equal(inside[0], expected) and np.array_equal(inside[2], expected)
