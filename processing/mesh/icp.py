@@ -5,7 +5,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pyvista as pv
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkIterativeClosestPointTransform
 
 from processing.mesh.organized import MeshError
 
@@ -24,7 +24,7 @@ def icp_transform(source: np.ndarray, target: np.ndarray, *,
         raise MeshError(f"ICP needs ≥ 3 points in each set, got {len(source)} and {len(target)}")
     if iterations < 1:
         raise MeshError(f"iterations must be ≥ 1, got {iterations}")
-    icp = vtk.vtkIterativeClosestPointTransform()
+    icp = vtkIterativeClosestPointTransform()
     icp.SetSource(pv.PolyData(source))
     if target_faces is not None and len(target_faces):
         from processing.mesh.export import to_polydata

@@ -14,7 +14,8 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import vtk
+from vtkmodules.vtkCommonCore import vtkIdList, vtkPoints
+from vtkmodules.vtkCommonDataModel import vtkGenericCell, vtkStaticCellLocator
 
 from processing.compiled import LazyKernel
 
@@ -104,14 +105,14 @@ class MeshIntersector:
         normals = mesh.compute_normals(cell_normals=True, point_normals=False,
                                        auto_orient_normals=False, consistent_normals=True)
         self.cell_normals = np.asarray(normals.cell_data["Normals"], dtype=float)
-        self._locator = vtk.vtkStaticCellLocator()
+        self._locator = vtkStaticCellLocator()
         self._locator.SetDataSet(normals)
         self._locator.BuildLocator()
         points = np.asarray(mesh.points, dtype=float)
         self.centre = (points.min(axis=0) + points.max(axis=0)) / 2
         self.radius = float(np.max(np.linalg.norm(points - self.centre, axis=1))) * 1.001
-        self._points, self._ids = vtk.vtkPoints(), vtk.vtkIdList()
-        self._cell = vtk.vtkGenericCell()
+        self._points, self._ids = vtkPoints(), vtkIdList()
+        self._cell = vtkGenericCell()
         self._lock = threading.Lock()
         self._grid: _Grid | None = None
         if compiled and _segment_hits() is not None and normals.n_cells:
