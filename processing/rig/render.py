@@ -16,7 +16,8 @@ Light transport, per camera pixel:
 * a point x of the liquid is lit by the sheet ray (θ, φ) that reaches it (the inverse map of
   `GalvoProjector.sheet_coordinates`), unless that ray hit the object (surface mode) or an
   inclusion before x — looked up in a table of first hits of the fan rays (ray/mesh
-  intersection by VTK's `vtkStaticCellLocator`);
+  intersection by `mesh_rays.MeshIntersector`: a compiled grid walk, VTK's cell locator
+  without numba);
 * the dye absorbs the laser by Beer–Lambert and re-emits isotropically in proportion to the
   absorbed power; the emission reaches the camera unattenuated (seed §3.3.2). With a Gaussian
   sheet of width σ, a pixel collects ``E · F(x*) / |cos β|`` where F is the transmitted fraction
@@ -26,8 +27,14 @@ Geometry is static per turntable angle, so `RigRenderer.precompute` evaluates, f
 pixel, the liquid flux at nodes spaced uniformly in the galvo angle θ along its viewing ray,
 the θ-intervals where the ray is in lit liquid, and the terms at the object surface. A frame
 at galvo angle θ_t is then a cheap interpolation plus erf window per pixel. Precomputations
-are cached per (scene, resolution, angle). A precomputation takes seconds to minutes, so the
-renderer says how far it got (`RigRenderer.activity`) for whoever waits on a frame meanwhile.
+are cached per (scene, resolution, angle). A precomputation takes a second or two at 640×480
+(minutes without numba), so the renderer says how far it got (`RigRenderer.activity`) for
+whoever waits on a frame meanwhile.
+
+The hot loops are compiled (numba: `_render_kernels`, `mesh_rays`, the projector's sheet map,
+the sensor's quantisation), each next to the numpy passage it replaces, with the same
+floating-point operations in the same order where the result must be bit-identical;
+``LTSTUDIO_RENDER=numpy`` runs the numpy passages (a test renders stored scenes both ways).
 """
 from __future__ import annotations
 
