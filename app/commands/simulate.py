@@ -17,7 +17,7 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.commands import CommandError, emit
 from app.commands._arguments import (add_subcommands, finish_command, parse_degrees,
@@ -28,13 +28,12 @@ from devices.errors import ProfileError
 from devices.plans.calibration import calibration_defaults
 from devices.plans.library import dry_run, make_plan
 from devices.profile import parse_profile
-from devices.sim.camera import ROOM_LIGHT_SOURCE
-from processing.io.session import open_session
-from processing.rig.description import RigError, load_rig
-from processing.rig.ground_truth import ground_truth_attributes, write_ground_truth_mesh
-from processing.rig.scene import ARTIFACTS, SceneSetup
-from processing.rig.shapes import BUILTIN_SHAPES, ShapeError, read_mesh
-from processing.rig.target import TARGET_KINDS, CalibrationTarget
+from processing.rig.catalog import ARTIFACTS, BUILTIN_SHAPES, TARGET_KINDS
+
+# The rig's geometry (pyvista, VTK, scipy) is imported by the commands that use it, not by
+# every `ltstudio` start that registers them.
+if TYPE_CHECKING:
+    from processing.rig.scene import SceneSetup
 
 GALVO_RANGE_DEG = (-10.0, 10.0)
 TURNTABLE_SPEED_DEG_PER_S = 360.0
@@ -104,6 +103,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
 # --- argument checks -------------------------------------------------------------------------
 
 def _load_rig(path: Path | None) -> dict[str, Any]:
+    from processing.rig.description import RigError, load_rig
+
     try:
         return load_rig(path)
     except RigError as exc:
@@ -114,6 +115,8 @@ def _load_rig(path: Path | None) -> dict[str, Any]:
 
 def rig_profile(camera_settings: dict[str, Any], sheet_count: int) -> dict[str, Any]:
     """The virtual profile with the rig configuration in the sim-camera's settings."""
+    from devices.sim.camera import ROOM_LIGHT_SOURCE
+
     base = profile_mapping(_load_profile(None))
     mapping = copy.deepcopy(base)
     mapping["profile"] = {"name": "Virtual FIRS rig (simulate)", "source": "ltstudio simulate"}
@@ -131,6 +134,8 @@ def run_simulation(out: Path, plan_name: str, params: dict[str, Any], setup: Sce
                    camera_settings: dict[str, Any], width: int, height: int, sheet_count: int,
                    angles: list[float]) -> dict[str, Any]:
     """Run ``plan_name`` on the virtual rig into a new session with the ground truth."""
+    from processing.rig.ground_truth import ground_truth_attributes, write_ground_truth_mesh
+
     check_new_folder(out)
     spec = build_spec(plan_name, params)
     mapping = rig_profile(camera_settings, sheet_count)
@@ -159,6 +164,10 @@ def _camera_settings(setup: SceneSetup, width: int, height: int, *, target: str 
 
 
 def simulate_scan(args: argparse.Namespace) -> int:
+    from processing.rig.description import RigError
+    from processing.rig.scene import SceneSetup
+    from processing.rig.shapes import ShapeError, read_mesh
+
     width, height = parse_resolution(args.resolution)
     if args.frames < 2:
         raise CommandError(f"--frames must be at least 2, got {args.frames}")
@@ -195,6 +204,9 @@ def simulate_scan(args: argparse.Namespace) -> int:
 
 def simulate_calibration(args: argparse.Namespace) -> int:
     from processing.calibration.targets import definition_from_rig_target
+    from processing.io.session import open_session
+    from processing.rig.scene import SceneSetup
+    from processing.rig.target import CalibrationTarget
 
     width, height = parse_resolution(args.resolution)
     defaults = calibration_defaults(args.mode)     # the wizard's, too
@@ -236,6 +248,7 @@ def simulate_bench(args: argparse.Namespace) -> int:
     import numpy as np
 
     from processing.rig.render import RigRenderer, warm_up
+    from processing.rig.scene import SceneSetup
 
     resolutions = [parse_resolution(r) for r in (args.resolution or ["640x480", "1280x960"])]
     galvo = np.radians(np.linspace(*GALVO_RANGE_DEG, args.frames))

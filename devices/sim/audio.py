@@ -33,7 +33,12 @@ class SimAudioOut(AudioOutBase, SceneDevice):
     Like a sound card's output buffer, the sink renders each block ``latency_s`` before it
     plays: block ``k`` is asked for at ``start + k · blocksize / samplerate`` and must be done
     by ``start + latency_s + k · blocksize / samplerate``; a later block counts as an underflow
-    and playback resumes from that moment (the card would have played silence). With one block
+    (a card would have played silence) and the sink renders the late blocks at once to catch
+    up, so the stream stays on the wall clock: the ripple tank, which sees the last rendered
+    samples as the last seconds of drive, never sees an earlier tone in place of the current
+    one after the machine stalled (a stall longer than ``history_s`` starts the clock anew).
+    Before, playback resumed from the late moment, every stall delayed the stream for good, and
+    on a loaded machine the characterisation measured windows of the previous tone. With one block
     of buffering instead, every late wake-up of the sink's own thread — a GIL switch interval
     (5 ms) or a scheduler delay on a busy machine, longer than a 256-frame block at 48 kHz —
     was counted although the render callback kept up.
@@ -49,6 +54,7 @@ class SimAudioOut(AudioOutBase, SceneDevice):
         self._latency_s = require_finite("latency_s", settings.get("latency_s", 0.05))
         if self._latency_s < 0:
             raise ValueError(f"sim-audio: latency_s must be >= 0 s, got {self._latency_s!r}")
+        self._history_s = history_s
         self._history = np.zeros((max(int(history_s * self._samplerate), 1), self._channels),
                                  dtype=np.float32)
         self._history_lock = threading.Lock()
@@ -123,7 +129,8 @@ class SimAudioOut(AudioOutBase, SceneDevice):
             now = time.monotonic()
             if now > deadline:
                 self._underflows += 1
-                deadline = now
+                if now - deadline > self._history_s:     # hopelessly late: start anew
+                    deadline = now
             deadline += period
             if deadline - ahead > now:           # room in the buffer for the next block then
                 self._worker.stop_event.wait(deadline - ahead - now)

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import pyvista as pv
 
+from processing.rig.catalog import ARTIFACTS
 from processing.rig.description import MODES, RigError, load_rig
 from processing.rig.shapes import mount_object, rotate_on_turntable
 from processing.rig.target import CalibrationTarget
 
-ARTIFACTS = ("reflections", "bright_line", "particles", "needles")
 DEFAULT_OBJECT = "sphere"
 DEFAULT_SIZE_MM = 40.0
 DEFAULT_INCLUSIONS = 6      # inclusion spheres of the needles artifact when no count is given

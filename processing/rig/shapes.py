@@ -19,8 +19,8 @@ import numpy as np
 import pyvista as pv
 
 from processing.io.mesh_files import MESH_FILE_SUFFIXES, read_mesh_arrays
+from processing.rig.catalog import BUILTIN_SHAPES
 
-BUILTIN_SHAPES = ("sphere", "cylinder", "goblet", "die", "cylinders", "torus")
 MESH_SUFFIXES = MESH_FILE_SUFFIXES
 #: Shapes built in world millimetres, already standing on the turntable: never rescaled.
 FIXED_SIZE_SHAPES = ("cylinders",)

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import pyvista as pv
 
-TARGET_KINDS = ("dots", "chessboard")
+from processing.rig.catalog import TARGET_KINDS
+
 
 
 @dataclass(frozen=True)
