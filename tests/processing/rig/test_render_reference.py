@@ -152,3 +152,27 @@ def _write_reference() -> None:
 
 if __name__ == "__main__":
     _write_reference()
+
+
+def test_every_rig_kernel_compiles_on_first_use_with_an_empty_cache(tmp_path):
+    """As after a fresh install: the frame loops, the precomputation's loops and the sensor's
+    quantisation compile with nothing cached, and give the numpy passages' frame."""
+    from tests.numba_cache import run_with_empty_numba_cache
+
+    script = """
+        import os
+        import numpy as np
+        from processing.rig import render
+        from processing.rig.render import RigRenderer
+        from processing.rig.scene import SceneSetup
+        from processing.optics import sensor
+
+        setup = SceneSetup(artifacts=("particles",))
+        fast = RigRenderer(setup, 40, 30).frame(0.0, -0.02, np.random.default_rng(1))
+        assert render._signal_kernel() is not None and sensor._quantise() is not None
+        os.environ["LTSTUDIO_RENDER"] = "numpy"
+        slow = RigRenderer(setup, 40, 30).frame(0.0, -0.02, np.random.default_rng(1))
+        assert np.array_equal(fast, slow) and fast.max() > fast.min()
+        print("equal")
+    """
+    assert "equal" in run_with_empty_numba_cache(script, tmp_path, "LTSTUDIO_RENDER")
