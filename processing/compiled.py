@@ -49,3 +49,8 @@ class LazyKernel:
         """From now on None: the kernel could not be compiled (``reason``)."""
         with self._lock:
             self._loaded, self._kernel, self.error = True, None, reason
+
+
+def lazy_kernels(module: str, switch: str, what: str, *names: str) -> tuple[LazyKernel, ...]:
+    """One `LazyKernel` per function ``names`` of ``module`` (one switch, one description)."""
+    return tuple(LazyKernel(module, name, switch, what) for name in names)

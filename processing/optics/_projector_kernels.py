@@ -20,14 +20,6 @@ TABLE_STEP_MM = 1.0
 
 
 @numba.njit(nogil=True, cache=True, error_model="numpy")
-def _solve(rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid, p_max, p, iterations,
-           tolerance):
-    """Snell's invariant of the ray that travels ``rho`` sideways, from the start ``p``."""
-    return _solve_from(rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid, p, 0.0,
-                       p_max, iterations, tolerance)
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy")
 def _solve_from(rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid, p, low, high,
                 iterations, tolerance):
     """Safeguarded Newton from ``p`` with the bracket [``low``, ``high``]."""
@@ -76,39 +68,9 @@ def start_table(rho_count, h_count, step, h_air, thickness, n_outside, n_glass, 
         for j in range(h_count):
             rho, h_l = i * step, j * step
             p = _straight_start(rho, h_l, h_air, thickness, n_outside, p_max)
-            table[i, j] = _solve(rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid,
-                                 p_max, p, iterations, tolerance)
+            table[i, j] = _solve_from(rho, h_l, h_air, thickness, n_outside, n_glass,
+                                      n_liquid, p, 0.0, p_max, iterations, tolerance)
     return table
-
-
-@numba.njit(nogil=True, cache=True, error_model="numpy")
-def _invariant(x0, x1, x2, projector, normal, inner_point, h_air, thickness, n_outside,
-               n_glass, n_liquid, p_max, iterations, tolerance, table, step):
-    """(h, h_l, e0, e1, e2, p) of the point: its height over the inner wall face, the lateral
-    unit vector and Snell's invariant of the ray through it."""
-    h = ((x0 - inner_point[0]) * normal[0] + (x1 - inner_point[1]) * normal[1]
-         + (x2 - inner_point[2]) * normal[2])
-    h_l = 0.0 if h < 0 else h
-    o0, o1, o2 = x0 - projector[0], x1 - projector[1], x2 - projector[2]
-    along = o0 * normal[0] + o1 * normal[1] + o2 * normal[2]
-    l0, l1, l2 = o0 - along * normal[0], o1 - along * normal[1], o2 - along * normal[2]
-    rho = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
-    if rho > 0:
-        e0, e1, e2 = l0 / rho, l1 / rho, l2 / rho
-    else:
-        e0 = e1 = e2 = 0.0
-    fi, fj = rho / step, h_l / step
-    if fi < table.shape[0] - 1 and fj < table.shape[1] - 1:
-        i, j = int(fi), int(fj)
-        wi, wj = fi - i, fj - j
-        p = ((table[i, j] * (1.0 - wj) + table[i, j + 1] * wj) * (1.0 - wi)
-             + (table[i + 1, j] * (1.0 - wj) + table[i + 1, j + 1] * wj) * wi)
-        p = min(max(p, 0.0), p_max * 0.999)
-    else:                                   # outside the table (or NaN): the straight line
-        p = _straight_start(rho, h_l, h_air, thickness, n_outside, p_max)
-    p = _solve(rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid, p_max, p, iterations,
-               tolerance)
-    return h, h_l, e0, e1, e2, p
 
 
 #: Points solved together: their first Newton steps run as one loop the compiler vectorises.
@@ -149,9 +111,10 @@ def _prepare(points, start, stop, projector, normal, inner_point, h_air, thickne
 @numba.njit(nogil=True, cache=True, error_model="numpy")
 def _solve_batch(count, rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid, p_max,
                  p, low, high, done, iterations, tolerance):
-    """`_solve` for ``count`` points at once: the first `BATCH_STEPS` steps of all of them
-    in one branch-free loop (a point that converged keeps its p, as `_solve` stops), then
-    the rest point by point — the same steps, so the same p bit for bit."""
+    """`_solve_from` (bracket [0, p_max]) for ``count`` points at once: the first
+    `BATCH_STEPS` steps of all of them in one branch-free loop (a point that converged keeps
+    its p, as `_solve_from` stops), then the rest point by point — the same steps, so the same
+    p bit for bit."""
     for b in range(count):
         low[b], high[b], done[b] = 0.0, p_max, False
     a0, a1 = h_air * n_outside * n_outside, thickness * n_glass * n_glass
@@ -187,6 +150,26 @@ def _solve_batch(count, rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid
                                p[b], low[b], high[b], iterations - BATCH_STEPS, tolerance)
 
 
+@numba.njit(nogil=True, cache=True)
+def _batch_buffers():
+    """Scratch of one batch: h, h_l, lateral unit vectors e, ρ, p, bracket, done."""
+    return (np.empty(BATCH), np.empty(BATCH), np.empty((BATCH, 3)), np.empty(BATCH),
+            np.empty(BATCH), np.empty(BATCH), np.empty(BATCH), np.empty(BATCH, np.bool_))
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy")
+def _invariants(points, start, stop, projector, normal, inner_point, h_air, thickness,
+                n_outside, n_glass, n_liquid, iterations, tolerance, table, step, buffers):
+    """Rows start…stop of ``points`` into ``buffers``: h, h_l, e, ρ and Snell's invariant p
+    of the ray through each (`_prepare`, then `_solve_batch`)."""
+    h, h_l, e, rho, p, low, high, done = buffers
+    p_max = min(n_outside, n_glass, n_liquid) * (1.0 - 1e-12)
+    _prepare(points, start, stop, projector, normal, inner_point, h_air, thickness,
+             n_outside, p_max, table, step, h, h_l, e, rho, p)
+    _solve_batch(stop - start, rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid,
+                 p_max, p, low, high, done, iterations, tolerance)
+
+
 @numba.njit(nogil=True, cache=True, error_model="numpy")
 def _galvo(p, e0, e2, normal, n_outside, yaw):
     sin_a = p / n_outside
@@ -201,29 +184,21 @@ def sheet_coordinates_points(points, projector, normal, inner_point, h_air, thic
                              step, galvo, fan, liquid_path, total_path, entry, direction,
                              valid):
     """Rows of ``points`` (N, 3) float64 into the output arrays (N,) and (N, 3)."""
-    p_max = min(n_outside, n_glass, n_liquid) * (1.0 - 1e-12)
-    h, h_l, rho, p = np.empty(BATCH), np.empty(BATCH), np.empty(BATCH), np.empty(BATCH)
-    low, high, done = np.empty(BATCH), np.empty(BATCH), np.empty(BATCH, np.bool_)
-    e = np.empty((BATCH, 3))
+    buffers = _batch_buffers()
+    h, h_l, e, _, p = buffers[:5]
     for start in range(0, points.shape[0], BATCH):
         stop = min(start + BATCH, points.shape[0])
-        _prepare(points, start, stop, projector, normal, inner_point, h_air, thickness,
-                 n_outside, p_max, table, step, h, h_l, e, rho, p)
-        _solve_batch(stop - start, rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid,
-                     p_max, p, low, high, done, iterations, tolerance)
+        _invariants(points, start, stop, projector, normal, inner_point, h_air, thickness,
+                    n_outside, n_glass, n_liquid, iterations, tolerance, table, step, buffers)
         for b in range(stop - start):
             i = start + b
             x0, x1, x2 = points[i, 0], points[i, 1], points[i, 2]
             e0, e1, e2, q = e[b, 0], e[b, 1], e[b, 2], p[b]
             valid[i] = h[b] >= 0
+            galvo[i] = _galvo(q, e0, e2, normal, n_outside, yaw)
             sin_a = q / n_outside
             cos_a = math.sqrt(1.0 - sin_a * sin_a)
-            a0 = sin_a * e0 + cos_a * normal[0]
-            a1 = sin_a * e1 + cos_a * normal[1]
-            a2 = sin_a * e2 + cos_a * normal[2]
-            theta = math.atan2(a0, a2) - yaw
-            galvo[i] = (theta + math.pi) % (2.0 * math.pi) - math.pi
-            fan[i] = math.asin(min(max(a1, -1.0), 1.0))
+            fan[i] = math.asin(min(max(sin_a * e1 + cos_a * normal[1], -1.0), 1.0))
             sin_l = q / n_liquid
             cos_l = math.sqrt(1.0 - sin_l * sin_l)
             sin_g = q / n_glass
@@ -246,19 +221,15 @@ def galvo_points(points, projector, normal, inner_point, h_air, thickness, n_out
                  galvo, gradient):
     """The galvo angle θ of each row of ``points`` into ``galvo``; with ``difference`` > 0
     also |∇θ| by forward differences of that step along x, y and z into ``gradient``."""
-    p_max = min(n_outside, n_glass, n_liquid) * (1.0 - 1e-12)
-    h, h_l, rho, p = np.empty(BATCH), np.empty(BATCH), np.empty(BATCH), np.empty(BATCH)
-    low, high, done = np.empty(BATCH), np.empty(BATCH), np.empty(BATCH, np.bool_)
-    e = np.empty((BATCH, 3))
+    buffers = _batch_buffers()
+    e, p = buffers[2], buffers[4]
     moved = np.empty((BATCH, 3))
     total = np.empty(BATCH)
     for start in range(0, points.shape[0], BATCH):
         stop = min(start + BATCH, points.shape[0])
         count = stop - start
-        _prepare(points, start, stop, projector, normal, inner_point, h_air, thickness,
-                 n_outside, p_max, table, step, h, h_l, e, rho, p)
-        _solve_batch(count, rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid,
-                     p_max, p, low, high, done, iterations, tolerance)
+        _invariants(points, start, stop, projector, normal, inner_point, h_air, thickness,
+                    n_outside, n_glass, n_liquid, iterations, tolerance, table, step, buffers)
         for b in range(count):
             galvo[start + b] = _galvo(p[b], e[b, 0], e[b, 2], normal, n_outside, yaw)
             total[b] = 0.0
@@ -269,10 +240,9 @@ def galvo_points(points, projector, normal, inner_point, h_air, thickness, n_out
                 for a in range(3):
                     x = points[start + b, a]
                     moved[b, a] = x + difference if a == axis else x + 0.0
-            _prepare(moved, 0, count, projector, normal, inner_point, h_air, thickness,
-                     n_outside, p_max, table, step, h, h_l, e, rho, p)
-            _solve_batch(count, rho, h_l, h_air, thickness, n_outside, n_glass, n_liquid,
-                         p_max, p, low, high, done, iterations, tolerance)
+            _invariants(moved, 0, count, projector, normal, inner_point, h_air, thickness,
+                        n_outside, n_glass, n_liquid, iterations, tolerance, table, step,
+                        buffers)
             for b in range(count):
                 diff = (_galvo(p[b], e[b, 0], e[b, 2], normal, n_outside, yaw)
                         - galvo[start + b]) / difference

@@ -15,19 +15,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from processing.compiled import LazyKernel
+from processing.compiled import lazy_kernels
 from processing.optics.refraction import PlanarWall, WallCrossing, cross_wall, solve_sine_invariant
 
 #: Points from which the compiled path pays for its call overhead.
 COMPILED_MIN_POINTS = 64
 #: The compiled per-point path (`_projector_kernels`), or None without numba (or with
 #: ``LTSTUDIO_RENDER=numpy``).
-_kernel = LazyKernel("processing.optics._projector_kernels", "sheet_coordinates_points",
-                     "LTSTUDIO_RENDER", "sheet coordinates")
-_galvo_kernel = LazyKernel("processing.optics._projector_kernels", "galvo_points",
-                           "LTSTUDIO_RENDER", "sheet coordinates")
-_table_kernel = LazyKernel("processing.optics._projector_kernels", "start_table",
-                           "LTSTUDIO_RENDER", "sheet coordinates")
+_kernel, _galvo_kernel, _table_kernel = lazy_kernels(
+    "processing.optics._projector_kernels", "LTSTUDIO_RENDER", "sheet coordinates",
+    "sheet_coordinates_points", "galvo_points", "start_table")
 NEWTON_ITERATIONS, NEWTON_TOLERANCE = 30, 1e-11
 #: The compiled path's start tables, per (projector, liquid index).
 _tables: dict[tuple, np.ndarray] = {}
@@ -89,14 +86,10 @@ class GalvoProjector:
         arithmetic point by point, equal to a few units in the last place); False: numpy.
         """
         x = np.asarray(points_mm, dtype=float)
-        g = np.asarray(self.position_mm, dtype=float)
-        normal = self.wall.unit_normal
+        g, normal, h_air = self._placement()
         n_glass = self.wall.n_glass
-        h_air = float((self.wall.outer_point - g) @ normal)
-        if h_air <= 0:
-            raise ValueError(f"projector at {self.position_mm} is not outside the wall")
         if compiled and x.size >= 3 * COMPILED_MIN_POINTS and _kernel() is not None:
-            return self._compiled_coordinates(x, g, normal, h_air, n_liquid)
+            return self._compiled_coordinates(x, n_liquid)
         h_liquid = (x - np.asarray(self.wall.inner_point, float)) @ normal
         valid = h_liquid >= 0
         h_l = np.clip(h_liquid, 0.0, None)
@@ -124,16 +117,23 @@ class GalvoProjector:
         entry = x - liquid_path[..., None] * d_liquid
         return SheetCoordinates(galvo, fan, liquid_path, total, entry, d_liquid, valid)
 
-    def _compiled_coordinates(self, x: np.ndarray, g: np.ndarray, normal: np.ndarray,
-                              h_air: float, n_liquid: float) -> SheetCoordinates:
+    def _placement(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """The projector's position, the wall's unit normal and the air gap to the wall."""
+        g = np.asarray(self.position_mm, dtype=float)
+        normal = self.wall.unit_normal
+        h_air = float((self.wall.outer_point - g) @ normal)
+        if h_air <= 0:
+            raise ValueError(f"projector at {self.position_mm} is not outside the wall")
+        return g, normal, h_air
+
+    def _compiled_coordinates(self, x: np.ndarray, n_liquid: float) -> SheetCoordinates:
         shape = x.shape[:-1]
         flat = np.ascontiguousarray(x.reshape(-1, 3))
         count = len(flat)
         scalars = [np.empty(count) for _ in range(4)]
         vectors = [np.empty((count, 3)) for _ in range(2)]
         valid = np.empty(count, bool)
-        _kernel()(flat, *self._kernel_geometry(g, normal, h_air, n_liquid), *scalars,
-                  *vectors, valid)
+        _kernel()(flat, *self._kernel_geometry(n_liquid), *scalars, *vectors, valid)
         galvo, fan, liquid_path, total = (a.reshape(shape) for a in scalars)
         entry, direction = (a.reshape(*shape, 3) for a in vectors)
         return SheetCoordinates(galvo, fan, liquid_path, total, entry, direction,
@@ -147,15 +147,10 @@ class GalvoProjector:
         that step along x, y and z: ``(θ, |∇θ|)``. The compiled path computes only these."""
         x = np.asarray(points_mm, dtype=float)
         if compiled and x.size >= 3 * COMPILED_MIN_POINTS and _galvo_kernel() is not None:
-            g = np.asarray(self.position_mm, dtype=float)
-            normal = self.wall.unit_normal
-            h_air = float((self.wall.outer_point - g) @ normal)
-            if h_air <= 0:
-                raise ValueError(f"projector at {self.position_mm} is not outside the wall")
             flat = np.ascontiguousarray(x.reshape(-1, 3))
             galvo, gradient = np.empty(len(flat)), np.empty(len(flat))
-            _galvo_kernel()(flat, *self._kernel_geometry(g, normal, h_air, n_liquid),
-                            float(gradient_step or 0.0), galvo, gradient)
+            _galvo_kernel()(flat, *self._kernel_geometry(n_liquid), float(gradient_step or 0.0),
+                            galvo, gradient)
             galvo = galvo.reshape(x.shape[:-1])
             return galvo if gradient_step is None else (galvo, gradient.reshape(x.shape[:-1]))
         galvo = self.sheet_coordinates(x, n_liquid, compiled=False).galvo_rad
@@ -167,11 +162,11 @@ class GalvoProjector:
             total += ((moved.galvo_rad - galvo) / gradient_step) ** 2
         return galvo, np.sqrt(total)
 
-    def _kernel_geometry(self, g: np.ndarray, normal: np.ndarray, h_air: float,
-                         n_liquid: float) -> tuple:
+    def _kernel_geometry(self, n_liquid: float) -> tuple:
         """The compiled kernels' geometry arguments, up to the start table and its step."""
         from processing.optics._projector_kernels import TABLE_STEP_MM
 
+        g, normal, h_air = self._placement()
         return (g, np.ascontiguousarray(normal, dtype=float),
                 np.asarray(self.wall.inner_point, float), h_air, float(self.wall.thickness_mm),
                 float(self.n_outside), float(self.wall.n_glass), float(n_liquid),

@@ -90,11 +90,24 @@ def _as_stored(o0, o1, o2, d0, d1, d2, s):
     return (x0 - o0) * d0 + (x1 - o1) * d1 + (x2 - o2) * d2
 
 
+#: `_walk`'s answers besides a count: more crossings than fit; the segment lies in a face.
+OVERFLOW, IN_A_FACE = -1, -2
+
+
+@numba.njit(nogil=True, cache=True)
+def _normal(e1, e2, t):
+    """Triangle ``t``'s normal e1 × e2 (not normalised; outward on an outward-wound mesh)."""
+    return (e1[t, 1] * e2[t, 2] - e1[t, 2] * e2[t, 1], e1[t, 2] * e2[t, 0] - e1[t, 0] * e2[t, 2],
+            e1[t, 0] * e2[t, 1] - e1[t, 1] * e2[t, 0])
+
+
 @numba.njit(nogil=True, cache=True)
 def _walk(o0, o1, o2, d0, d1, d2, length, v0, e1, e2, grid_origin, cell, dims, offsets,
-          items, first_only, found_s, found_id):
+          items, first_only, plane_tolerance, found_s, found_id):
     """The crossings of one segment (each triangle once, unsorted) into ``found_s`` and
-    ``found_id``: their number, or −1 when more than fit."""
+    ``found_id``: their number, `OVERFLOW` when more than fit, or — with ``plane_tolerance``
+    ≥ 0 — `IN_A_FACE` when the segment runs within that distance in the plane of a triangle
+    it passes (its points there are on the surface)."""
     nx, ny = dims[0], dims[1]
     # clip the segment to the grid's box (slabs)
     t_in, t_out = 0.0, length
@@ -136,6 +149,13 @@ def _walk(o0, o1, o2, d0, d1, d2, length, v0, e1, e2, grid_origin, cell, dims, o
         c = index[0] + nx * (index[1] + ny * index[2])
         for k in range(offsets[c], offsets[c + 1]):
             t = items[k]
+            if plane_tolerance >= 0.0:
+                n0, n1, n2 = _normal(e1, e2, t)
+                norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                if norm > 0.0 and abs(n0 * d0 + n1 * d1 + n2 * d2) <= 1e-12 * norm and abs(
+                        n0 * (o0 - v0[t, 0]) + n1 * (o1 - v0[t, 1])
+                        + n2 * (o2 - v0[t, 2])) <= plane_tolerance * norm:
+                    return IN_A_FACE
             s = _crossing(o0, o1, o2, d0, d1, d2, t, v0, e1, e2)
             if not (s >= 0.0 and s <= length):
                 continue
@@ -147,7 +167,7 @@ def _walk(o0, o1, o2, d0, d1, d2, length, v0, e1, e2, grid_origin, cell, dims, o
             if known:
                 continue
             if n_found == found_s.shape[0]:
-                return -1
+                return OVERFLOW
             found_s[n_found], found_id[n_found] = s, t
             n_found += 1
             best = min(best, s)
@@ -194,7 +214,7 @@ def segment_hits(origins, directions, lengths, v0, e1, e2, grid_origin, cell, di
         o0, o1, o2 = origins[r, 0], origins[r, 1], origins[r, 2]
         d0, d1, d2 = directions[r, 0], directions[r, 1], directions[r, 2]
         n_found = _walk(o0, o1, o2, d0, d1, d2, lengths[r], v0, e1, e2, grid_origin, cell,
-                        dims, offsets, items, first_only, found_s, found_id)
+                        dims, offsets, items, first_only, -1.0, found_s, found_id)
         if n_found < 0:
             out_count[r] = -1
             continue
@@ -214,38 +234,6 @@ def segment_hits(origins, directions, lengths, v0, e1, e2, grid_origin, cell, di
             out_s[r, kept], out_ids[r, kept] = found_s[m], found_id[m]
             kept += 1
         out_count[r] = -1 if overflow else kept
-
-
-@numba.njit(nogil=True, cache=True)
-def _in_a_face_plane(o0, o1, o2, d0, d1, d2, length, v0, e1, e2, grid_origin, cell, dims,
-                     offsets, items, tolerance):
-    """True when the segment runs within ``tolerance`` in the plane of a triangle of a cell
-    it passes (its points there lie on the surface: neither inside nor outside)."""
-    probe_s = np.empty(1)
-    probe_id = np.empty(1, np.int64)
-    nx, ny = dims[0], dims[1]
-    steps = int(length / cell) + 2
-    for q in range(steps + 1):
-        s = min(q * cell, length)
-        i = int(math.floor((o0 + s * d0 - grid_origin[0]) / cell))
-        j = int(math.floor((o1 + s * d1 - grid_origin[1]) / cell))
-        k = int(math.floor((o2 + s * d2 - grid_origin[2]) / cell))
-        if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-            continue
-        c = i + nx * (j + ny * k)
-        for m in range(offsets[c], offsets[c + 1]):
-            t = items[m]
-            n0 = e1[t, 1] * e2[t, 2] - e1[t, 2] * e2[t, 1]
-            n1 = e1[t, 2] * e2[t, 0] - e1[t, 0] * e2[t, 2]
-            n2 = e1[t, 0] * e2[t, 1] - e1[t, 1] * e2[t, 0]
-            norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-            if norm == 0.0:
-                continue
-            along = abs(n0 * d0 + n1 * d1 + n2 * d2) / norm
-            off = abs(n0 * (o0 - v0[t, 0]) + n1 * (o1 - v0[t, 1]) + n2 * (o2 - v0[t, 2])) / norm
-            if along <= 1e-12 and off <= tolerance:
-                return True
-    return False
 
 
 @numba.njit(nogil=True, cache=True)
@@ -270,27 +258,19 @@ def row_occupancy(origins, direction, first, step, count, v0, e1, e2, grid_origi
         for i in range(count):
             out[r, i] = False
         n_found = _walk(origins[r, 0], origins[r, 1], origins[r, 2], d0, d1, d2, length, v0,
-                        e1, e2, grid_origin, cell, dims, offsets, items, False, found_s,
-                        found_id)
-        unknown[r] = n_found < 0 or _in_a_face_plane(
-            origins[r, 0], origins[r, 1], origins[r, 2], d0, d1, d2, length, v0, e1, e2,
-            grid_origin, cell, dims, offsets, items, tolerance)
-        if n_found <= 0 or unknown[r]:
+                        e1, e2, grid_origin, cell, dims, offsets, items, False, tolerance,
+                        found_s, found_id)
+        unknown[r] = n_found < 0
+        if n_found <= 0:
             continue
         for m in range(n_found):
-            t = found_id[m]
-            n0 = e1[t, 1] * e2[t, 2] - e1[t, 2] * e2[t, 1]
-            n1 = e1[t, 2] * e2[t, 0] - e1[t, 0] * e2[t, 2]
-            n2 = e1[t, 0] * e2[t, 1] - e1[t, 1] * e2[t, 0]
+            n0, n1, n2 = _normal(e1, e2, found_id[m])
             sign[m] = 1 if n0 * d0 + n1 * d1 + n2 * d2 < 0 else -1
         _sort(found_s, sign, n_found)
         depth, m = 0, 0
         last_in, last_out = -math.inf, -math.inf
         for i in range(count):
             x = first + i * step
-            for q in range(n_found):
-                if abs(found_s[q] - x) <= tolerance:
-                    unknown[r] = True       # the point is on the surface
             while m < n_found and found_s[m] < x:
                 if sign[m] > 0:
                     if found_s[m] - last_in > tolerance:
@@ -301,4 +281,8 @@ def row_occupancy(origins, direction, first, step, count, v0, e1, e2, grid_origi
                         depth -= 1
                     last_out = found_s[m]
                 m += 1
+            # sorted: only the crossings either side of x can be on it (x on the surface)
+            if (m < n_found and found_s[m] - x <= tolerance) or (
+                    m > 0 and x - found_s[m - 1] <= tolerance):
+                unknown[r] = True
             out[r, i] = depth > 0

@@ -17,22 +17,19 @@ import numpy as np
 from vtkmodules.vtkCommonCore import vtkIdList, vtkPoints
 from vtkmodules.vtkCommonDataModel import vtkGenericCell, vtkStaticCellLocator
 
-from processing.compiled import LazyKernel
+from processing.compiled import lazy_kernels
 
 PROGRESS_RAYS = 512         # rays between two progress reports of a ray-by-ray loop
 TRACE_CHUNK = 4096          # rays per call of the compiled walk (progress, both cores)
-WORKERS = max(1, min(4, os.cpu_count() or 1))
+WORKERS = max(1, min(4, os.cpu_count() or 1))   # threads of the rig's parallel stages
 HIT_CAPACITY = 16           # crossings kept per segment by `all_hits` (more: VTK answers)
 #: Grid cells per triangle of the compiled walk's grid, and its largest side in cells.
 CELLS_PER_TRIANGLE = 8
 MAX_GRID_SIDE = 128
 
-_segment_hits = LazyKernel("processing.rig._raytrace_kernels", "segment_hits",
-                           "LTSTUDIO_RENDER", "ray tracer")
-_build_grid = LazyKernel("processing.rig._raytrace_kernels", "build_grid",
-                         "LTSTUDIO_RENDER", "ray tracer")
-_row_occupancy = LazyKernel("processing.rig._raytrace_kernels", "row_occupancy",
-                            "LTSTUDIO_RENDER", "ray tracer")
+_segment_hits, _build_grid, _row_occupancy = lazy_kernels(
+    "processing.rig._raytrace_kernels", "LTSTUDIO_RENDER", "ray tracer",
+    "segment_hits", "build_grid", "row_occupancy")
 #: Crossings of one sign this close along a row are one (a shared edge or vertex).
 SAME_CROSSING_MM = 1e-7
 
@@ -171,27 +168,7 @@ class MeshIntersector:
         A segment with more than ``capacity`` crossings keeps its first ``capacity``.
         ``on_progress(fraction)`` is called as the segments are traced.
         """
-        n = len(origins)
-        if self._grid is None:
-            out_s = np.full((n, capacity), np.inf)
-            out_ids = np.full((n, capacity), -1, np.int64)
-            count = np.zeros(n, np.int64)
-            for start in range(0, n, PROGRESS_RAYS):
-                for i in range(start, min(start + PROGRESS_RAYS, n)):
-                    s, ids = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
-                    k = min(len(s), capacity)
-                    out_s[i, :k], out_ids[i, :k], count[i] = s[:k], ids[:k], k
-                if on_progress is not None:
-                    on_progress(min(start + PROGRESS_RAYS, n) / n)
-            return out_s, out_ids, count
-        out_s, out_ids, count = self._traced(origins, directions, lengths, False, capacity,
-                                             on_progress)
-        for i in np.flatnonzero(count < 0):              # more crossings than the buffer
-            s, ids = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
-            k = min(len(s), capacity)
-            out_s[i], out_ids[i] = np.inf, -1
-            out_s[i, :k], out_ids[i, :k], count[i] = s[:k], ids[:k], k
-        return out_s, out_ids, count
+        return self._crossings(origins, directions, lengths, capacity, False, on_progress)
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
                    *, on_progress: Callable[[float], None] | None = None) -> np.ndarray:
@@ -201,21 +178,35 @@ class MeshIntersector:
         """
         out = np.full(len(origins), np.inf)
         candidates = np.flatnonzero(self.candidates(origins, directions, lengths))
-        if not len(candidates):
-            return out
-        if self._grid is not None:
-            s, _, count = self._traced(origins[candidates], directions[candidates],
-                                       lengths[candidates], True, 1, on_progress)
-            out[candidates] = np.where(count > 0, s[:, 0], np.inf)
-            return out
-        for start in range(0, len(candidates), PROGRESS_RAYS):
-            for i in candidates[start:start + PROGRESS_RAYS]:
-                s, _ = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
-                if s.size:
-                    out[i] = s[0]
-            if on_progress is not None:
-                on_progress(min(start + PROGRESS_RAYS, len(candidates)) / len(candidates))
+        if len(candidates):
+            s, _, _ = self._crossings(origins[candidates], directions[candidates],
+                                      lengths[candidates], 1, True, on_progress)
+            out[candidates] = s[:, 0]
         return out
+
+    def _crossings(self, origins, directions, lengths, capacity: int, first_only: bool,
+                   on_progress) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`all_hits`' arrays, by the compiled walk (``first_only``: it stops at the first
+        crossing) with VTK for the segments that overflow its buffer, or all by VTK."""
+        if self._grid is not None:
+            out_s, out_ids, count = self._traced(origins, directions, lengths, first_only,
+                                                 capacity, on_progress)
+            redo = np.flatnonzero(count < 0)             # more crossings than the buffer
+        else:
+            n = len(origins)
+            out_s = np.full((n, capacity), np.inf)
+            out_ids = np.full((n, capacity), -1, np.int64)
+            count = np.zeros(n, np.int64)
+            redo = np.arange(n)
+        for start in range(0, len(redo), PROGRESS_RAYS):
+            for i in redo[start:start + PROGRESS_RAYS]:
+                s, ids = self._vtk_hits(origins[i], directions[i], float(lengths[i]))
+                k = min(len(s), capacity)
+                out_s[i], out_ids[i] = np.inf, -1
+                out_s[i, :k], out_ids[i, :k], count[i] = s[:k], ids[:k], k
+            if on_progress is not None and self._grid is None:
+                on_progress(min(start + PROGRESS_RAYS, len(redo)) / len(redo))
+        return out_s, out_ids, count
 
     def _traced(self, origins, directions, lengths, first_only: bool, capacity: int,
                 on_progress):

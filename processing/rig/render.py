@@ -51,12 +51,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf
 
-from processing.compiled import LazyKernel
+from processing.compiled import lazy_kernels
 from processing.optics.beer_lambert import transmitted_fraction
 from processing.optics.refraction import cross_wall
 from processing.optics.sensor import SensorModel, expose
 from processing.rig.description import RigGeometry, emission_index_ratio
-from processing.rig.mesh_rays import PROGRESS_RAYS, MeshIntersector, sphere_first_hits
+from processing.rig.mesh_rays import (PROGRESS_RAYS, WORKERS, MeshIntersector,
+                                      sphere_first_hits)
 from processing.rig.scene import SceneSetup, inclusion_spheres
 from processing.rig.shapes import turntable_rotation
 
@@ -68,7 +69,6 @@ MAX_INTERVALS = 4           # lit liquid segments per ray (around the object, be
 EDGE_BISECTIONS = 10        # refinement steps of a shadow edge along a viewing ray
 GRADIENT_STEP_MM = 0.02     # forward-difference step of |∇θ| (the sheet σ in θ, 1/cos β)
 CHUNK = 8192                # pixels per vectorised block (bounds memory)
-WORKERS = max(1, min(4, os.cpu_count() or 1))
 SHADOW_TOLERANCE_MM = 0.4   # a point this close before a fan ray's hit is still lit
 MIN_COS = 0.05              # rays grazing the sheet: cap the 1/cos path-length factor
 SPECULAR_STRENGTH = 60.0    # reflected laser light relative to fluorescence (before the leak)
@@ -84,9 +84,9 @@ FRAME_SPLIT_PIXELS = 500_000
 #: and specks take the rest.
 STAGE_SHARES = {"crossings": 0.18, "shadows": 0.12, "blocks": 0.68}
 #: The compiled loops of the precomputation (`_render_kernels`; None: the numpy passages).
-_lit_kernel, _nodes_kernel, _windows_kernel, _signal_kernel = (
-    LazyKernel("processing.rig._render_kernels", name, "LTSTUDIO_RENDER", "renderer loops")
-    for name in ("shadow_lit", "place_nodes", "cut_windows", "sheet_signal"))
+_lit_kernel, _nodes_kernel, _windows_kernel, _signal_kernel = lazy_kernels(
+    "processing.rig._render_kernels", "LTSTUDIO_RENDER", "renderer loops",
+    "shadow_lit", "place_nodes", "cut_windows", "sheet_signal")
 
 
 MAX_BENDS = 12              # refractions traced along one viewing path (index mismatch)
@@ -500,20 +500,9 @@ class RigRenderer:
         if paths is None:
             self._straight_crossings(intersector, candidates, exit_mm, opaque, first_hit,
                                      hit_cell, intervals, crossings_done)
-        for start in range(0, len(candidates) if paths is not None else 0, PROGRESS_RAYS):
-            for i in candidates[start:start + PROGRESS_RAYS]:
-                s, cells, bend_p, bend_d, exit_mm[i] = trace_path(
-                    intersector, o[i], d[i], float(exit_mm[i]), relative_index,
-                    g.tank.exit_distance)
-                paths.bend_s[i, :len(s)] = s
-                paths.bend_points[i, :len(s)] = bend_p
-                paths.bend_directions[i, :len(s)] = bend_d
-                if not s.size:
-                    continue
-                first_hit[i], hit_cell[i] = s[0], cells[0]
-                intervals[i] = _liquid_segments(s[None], np.array([len(s)]),
-                                                exit_mm[i:i + 1])[0]
-            crossings_done(start + PROGRESS_RAYS)
+        else:
+            self._bent_crossings(intersector, candidates, exit_mm, relative_index, paths,
+                                 first_hit, hit_cell, intervals, crossings_done)
         visible_end = np.where(opaque, np.minimum(first_hit, exit_mm), exit_mm)
         visible_end = np.where(valid, visible_end, 0.0)
         # galvo range seen by the camera: θ at the wall and at the visible end of each ray
@@ -571,6 +560,28 @@ class RigRenderer:
         else:
             intervals[rows] = _liquid_segments(s, count, exit_mm[rows])
 
+    def _bent_crossings(self, intersector: MeshIntersector, candidates: np.ndarray,
+                        exit_mm: np.ndarray, relative_index: float, paths: ViewingPaths,
+                        first_hit: np.ndarray, hit_cell: np.ndarray, intervals: np.ndarray,
+                        crossings_done: Callable[[float], None]) -> None:
+        """The bent viewing paths of ``candidates`` (index mismatch) ray by ray: their bends,
+        the first crossing and the liquid intervals; ``exit_mm`` becomes each path's length."""
+        o, d = self.ray_origins, self.ray_directions
+        for start in range(0, len(candidates), PROGRESS_RAYS):
+            for i in candidates[start:start + PROGRESS_RAYS]:
+                s, cells, bend_p, bend_d, exit_mm[i] = trace_path(
+                    intersector, o[i], d[i], float(exit_mm[i]), relative_index,
+                    self.geometry.tank.exit_distance)
+                paths.bend_s[i, :len(s)] = s
+                paths.bend_points[i, :len(s)] = bend_p
+                paths.bend_directions[i, :len(s)] = bend_d
+                if not s.size:
+                    continue
+                first_hit[i], hit_cell[i] = s[0], cells[0]
+                intervals[i] = _liquid_segments(s[None], np.array([len(s)]),
+                                                exit_mm[i:i + 1])[0]
+            crossings_done(start + PROGRESS_RAYS)
+
     def _precompute_block(self, pre: AnglePrecompute, block: slice, end: np.ndarray,
                           intervals: np.ndarray) -> None:
         g = self.geometry
@@ -587,22 +598,13 @@ class RigRenderer:
         lo, hi = theta[:, 0], theta[:, -1]
         span = np.where(hi - lo > 1e-9, hi - lo, 1e-9)
         targets = lo[:, None] + span[:, None] * np.linspace(0.0, 1.0, NODES)[None, :]
-        s_nodes = np.zeros((m, NODES))
-        slope = np.full((m, NODES), 1e-9)
-        grad_nodes = np.zeros((m, NODES))
         nodes_kernel = _nodes_kernel()
         if nodes_kernel is not None:
+            s_nodes, slope, grad_nodes = np.empty((3, m, NODES))
             nodes_kernel(theta, s_coarse, grad_coarse, targets, s_nodes, slope, grad_nodes)
-        for k in range(COARSE_SAMPLES - 1 if nodes_kernel is None else 0):
-            t0, t1 = theta[:, k:k + 1], theta[:, k + 1:k + 2]
-            inside = (targets >= t0) & (targets <= t1)
-            dt = np.where(t1 - t0 > 1e-15, t1 - t0, 1e-15)
-            frac = (targets - t0) / dt
-            ds = (s_coarse[:, k + 1] - s_coarse[:, k])[:, None]
-            s_nodes = np.where(inside, s_coarse[:, k:k + 1] + frac * ds, s_nodes)
-            slope = np.where(inside, dt / np.where(ds > 0, ds, 1.0), slope)
-            grad_nodes = np.where(inside, grad_coarse[:, k:k + 1] * (1 - frac)
-                                  + grad_coarse[:, k + 1:k + 2] * frac, grad_nodes)
+        else:
+            s_nodes, slope, grad_nodes = self._place_nodes(theta, s_coarse, grad_coarse,
+                                                           targets)
         nodes = self._along(pre, block, o, d, s_nodes)
         flux = self._flux(nodes, pre.shadow)
         # nodes keep the smooth part; shadow edges become exact window bounds (below)
@@ -633,6 +635,26 @@ class RigRenderer:
                                         window_a, window_b, block)
         pre.window_a[block] = window_a.astype(np.float32)
         pre.window_b[block] = window_b.astype(np.float32)
+
+    @staticmethod
+    def _place_nodes(theta: np.ndarray, s_coarse: np.ndarray, grad_coarse: np.ndarray,
+                     targets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance, slope dθ/ds and |∇θ| of each θ target along the coarse samples'
+        piecewise-linear θ(s) (the numpy passage of `_render_kernels.place_nodes`)."""
+        s_nodes = np.zeros(targets.shape)
+        slope = np.full(targets.shape, 1e-9)
+        grad_nodes = np.zeros(targets.shape)
+        for k in range(theta.shape[1] - 1):
+            t0, t1 = theta[:, k:k + 1], theta[:, k + 1:k + 2]
+            inside = (targets >= t0) & (targets <= t1)
+            dt = np.where(t1 - t0 > 1e-15, t1 - t0, 1e-15)
+            frac = (targets - t0) / dt
+            ds = (s_coarse[:, k + 1] - s_coarse[:, k])[:, None]
+            s_nodes = np.where(inside, s_coarse[:, k:k + 1] + frac * ds, s_nodes)
+            slope = np.where(inside, dt / np.where(ds > 0, ds, 1.0), slope)
+            grad_nodes = np.where(inside, grad_coarse[:, k:k + 1] * (1 - frac)
+                                  + grad_coarse[:, k + 1:k + 2] * frac, grad_nodes)
+        return s_nodes, slope, grad_nodes
 
     def _split_at_shadow_edges(self, pre, rows, o, d, s_nodes, lit, targets, window_a,
                                window_b, block: slice = slice(None)) -> None:
