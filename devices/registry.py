@@ -7,6 +7,7 @@ its error and traceback, so the device panel and ``ltstudio devices`` can show i
 from __future__ import annotations
 
 import importlib
+import threading
 import traceback
 from dataclasses import dataclass
 from functools import lru_cache
@@ -71,26 +72,45 @@ def _load(name: str, target: str, distribution: str | None) -> PluginInfo:
 
 
 @lru_cache(maxsize=1)
-def _discover_cached() -> tuple[PluginInfo, ...]:
-    found = []
+def _entry_points() -> dict[str, tuple[str, str | None]]:
+    """Every registered plugin's ``module:Class`` and distribution, by name (nothing imported)."""
+    found = {}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        dist = ep.dist.name if getattr(ep, "dist", None) is not None else None
-        found.append(_load(ep.name, ep.value, dist))
+        found[ep.name] = (ep.value, ep.dist.name if getattr(ep, "dist", None) is not None
+                          else None)
     if not found:
         raise PluginError("no device plugins are registered in the entry-point group "
                           f"{ENTRY_POINT_GROUP!r}; install the studio (pip install -e .)")
-    return tuple(sorted(found, key=lambda p: p.name))
+    return found
+
+
+_loaded: dict[str, PluginInfo] = {}
+_loading = threading.RLock()
+
+
+def _plugin(name: str) -> PluginInfo:
+    """The plugin ``name``, imported the first time it is asked for (a command that connects a
+    virtual rig does not import the goniometer's optics, nor a serial driver's)."""
+    target, distribution = _entry_points()[name]
+    with _loading:
+        info = _loaded.get(name)
+        if info is None:
+            info = _loaded[name] = _load(name, target, distribution)
+        return info
 
 
 def discover(refresh: bool = False) -> dict[str, PluginInfo]:
     """All registered plugins by name, including those that failed to import."""
     if refresh:
-        _discover_cached.cache_clear()
-    return {p.name: p for p in _discover_cached()}
+        with _loading:
+            _entry_points.cache_clear()
+            _loaded.clear()
+    return {name: _plugin(name) for name in sorted(_entry_points())}
 
 
 def get_plugin(name: str) -> PluginInfo:
-    plugins = discover()
-    if name not in plugins:
-        raise PluginError(f"unknown device plugin {name!r}; registered: {', '.join(sorted(plugins))}")
-    return plugins[name]
+    """The registered plugin ``name`` (only its module is imported)."""
+    names = _entry_points()
+    if name not in names:
+        raise PluginError(f"unknown device plugin {name!r}; registered: {', '.join(sorted(names))}")
+    return _plugin(name)

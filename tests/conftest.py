@@ -75,6 +75,22 @@ def shared_dir() -> Path:
     return SHARED_DIR
 
 
+#: Where the tests marked ``xvfb`` live: scripts/test collects only this folder for its Xvfb
+#: pass (collecting the whole suite to select a handful of tests cost as long as running them).
+XVFB_TESTS = REPO_ROOT / "tests" / "gui"
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Refuse an ``xvfb`` test outside `XVFB_TESTS`: the Xvfb pass would never run it."""
+    stray = [item.nodeid for item in items if item.get_closest_marker("xvfb") is not None
+             and XVFB_TESTS not in Path(item.path).resolve().parents]
+    if stray:
+        folder = XVFB_TESTS.relative_to(REPO_ROOT)
+        raise pytest.UsageError(f"tests marked xvfb must live in {folder} (scripts/test runs "
+                                f"only that folder under Xvfb): {', '.join(stray)}")
+
+
 @pytest.fixture(autouse=True)
 def real_x_server_for_xvfb_tests(request):
     """Tests marked ``xvfb`` need Qt on a real X server; say how to get one instead of crashing."""

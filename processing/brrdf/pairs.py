@@ -27,8 +27,16 @@ METHODS = ("greedy", "qr")
 
 
 def _condition(rows: np.ndarray) -> float:
-    sigma = np.linalg.svd(rows, compute_uv=False)
-    return float(sigma[0] / sigma[-1]) if sigma[-1] > 0 else np.inf
+    return float(_conditions(rows[None])[0])
+
+
+def _conditions(stacked: np.ndarray) -> np.ndarray:
+    """cond₂ of each matrix of a (B, m, n) stack; inf where the smallest singular value is 0."""
+    sigma = np.linalg.svd(stacked, compute_uv=False)
+    smallest = sigma[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(smallest > 0, sigma[:, 0] / np.where(smallest > 0, smallest, 1.0),
+                        np.inf)
 
 
 def select_pairs(basis: np.ndarray, count: int, *, method: str = "greedy",
@@ -63,16 +71,19 @@ def select_pairs(basis: np.ndarray, count: int, *, method: str = "greedy",
         return _qr_pairs(basis, count, candidates)
     chosen = [int(candidates[np.argmax(np.abs(basis[candidates]).max(axis=1))])]
     while len(chosen) < count:
-        best, best_cond = -1, np.inf
-        for candidate in candidates:
-            if candidate in chosen:
-                continue
-            cond = _condition(basis[chosen + [int(candidate)]])
-            if cond < best_cond:
-                best, best_cond = int(candidate), cond
-        if best < 0:            # every candidate makes R singular: take the largest remaining
-            rest = [int(c) for c in candidates if c not in chosen]
-            best = rest[int(np.argmax(np.abs(basis[rest]).max(axis=1)))]
+        rest = candidates[~np.isin(candidates, chosen)]
+        # R with each remaining candidate appended, all SVDs in one call (LAPACK per matrix,
+        # so the same singular values as one at a time); the first candidate of the smallest
+        # finite condition number wins, as in a scan that keeps only strict improvements
+        stacked = np.concatenate([np.broadcast_to(basis[chosen], (len(rest), len(chosen),
+                                                                  basis.shape[1])),
+                                  basis[rest][:, None, :]], axis=1)
+        conds = _conditions(stacked)
+        finite = np.flatnonzero(conds < np.inf)
+        if len(finite):
+            best = int(rest[finite[np.argmin(conds[finite])]])
+        else:                   # every candidate makes R singular: take the largest remaining
+            best = int(rest[np.argmax(np.abs(basis[rest]).max(axis=1))])
         chosen.append(best)
     return chosen
 

@@ -136,10 +136,13 @@ def true_occupancy(setup: SceneSetup, shape: tuple[int, int, int], origin_mm,
     coarse = true_signed_distance(setup, _grid_points(shape, origin_mm, voxel_mm, f), angle_rad)
     # a coarse sample decides its f³ block when the surface is farther than the block's reach
     reach = np.sqrt(3.0) * f * voxel_mm
-    full = np.repeat(np.repeat(np.repeat(coarse, f, 0), f, 1), f, 2)[:shape[0], :shape[1],
-                                                                      :shape[2]]
-    occupancy = full < 0
-    undecided = np.abs(full) <= reach
+
+    def blocks(decided: np.ndarray) -> np.ndarray:       # each coarse sample's f³ block
+        return np.ascontiguousarray(np.repeat(np.repeat(np.repeat(decided, f, 0), f, 1), f, 2)[
+            :shape[0], :shape[1], :shape[2]])
+
+    occupancy = blocks(coarse < 0)
+    undecided = blocks(np.abs(coarse) <= reach)
     if undecided.any():
         k, j, i = np.nonzero(undecided)
         origin = np.asarray(origin_mm, float)

@@ -25,7 +25,9 @@ def ltstudio(*args) -> list[str]:
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
     """A small virtual goniometer whose filters take real time to settle (so the kill lands in
-    the sparse angles) and its spectral calibration, as plan parameters in JSON files."""
+    the sparse angles), the same goniometer in virtual time (no settling: the uninterrupted
+    reference run; the settling time changes no frame), and its spectral calibration, as plan
+    parameters in JSON files."""
     from devices.manager import DeviceManager
     from devices.profile import load_profile
     from devices.workflows.brrdf_measurement import goniometer_params, run_spectral_calibration
@@ -35,11 +37,15 @@ def bench(tmp_path_factory):
     data = tomllib.loads(resource_path("profiles", "goniometer.toml").read_text())
     data["camera"].update(width=64, height=48, material="TEXTYELL", seed=5)
     for role in ("light_filter", "camera_filter"):
-        data[role]["settle_s"] = 0.02
+        data[role]["settle_s"] = 0.01
     data["turntable"]["speed_deg_per_s"] = 3600.0
     profile = folder / "gonio.toml"
     profile.write_text(tomli_w.dumps(data))
-    manager = DeviceManager(load_profile(profile))
+    for role in ("light_filter", "camera_filter"):
+        data[role]["settle_s"] = 0.0
+    instant = folder / "gonio-virtual-time.toml"
+    instant.write_text(tomli_w.dumps(data))
+    manager = DeviceManager(load_profile(instant))
     try:
         manager.connect_all()
         devices = manager.devices()
@@ -52,12 +58,12 @@ def bench(tmp_path_factory):
                         ("sensor", params["sensor"])):
         files[name] = folder / f"{name}.json"
         files[name].write_text(json.dumps(value))
-    return profile, files
+    return {"settling": profile, "virtual time": instant}, files
 
 
-def acquire(bench, out) -> list[str]:
-    profile, files = bench
-    return ltstudio("acquire", "brrdf", "--profile", profile, "--out", out,
+def acquire(bench, out, filters: str = "settling") -> list[str]:
+    profiles, files = bench
+    return ltstudio("acquire", "brrdf", "--profile", profiles[filters], "--out", out,
                     "-p", f"calibration=@{files['calibration']}",
                     "-p", f"geometry=@{files['geometry']}", "-p", f"sensor=@{files['sensor']}",
                     "-p", f"angles_deg={ANGLES}", "-p", f"key_angles_deg={KEYS}")
@@ -69,8 +75,8 @@ def test_a_measurement_killed_in_the_sparse_angles_resumes_to_the_same_brrdf(ben
     from processing.brrdf.reconstruct import reconstruct_session
 
     reference = tmp_path / "reference"
-    done = subprocess.run(acquire(bench, reference), capture_output=True, text=True,
-                          timeout=600)
+    done = subprocess.run(acquire(bench, reference, "virtual time"), capture_output=True,
+                          text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     expected = open_session(reference)
     key_frames = sum(r["metadata"]["role"] == "key" for r in expected.frame_records)

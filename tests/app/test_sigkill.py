@@ -40,11 +40,39 @@ def ltstudio(*args: str) -> list[str]:
     return [sys.executable, "-m", "app", *args]
 
 
+CAPTURE = b'"kind":"capture"'
+
+
 def logged_frames(log_path: Path) -> int:
     try:
-        return log_path.read_bytes().count(b'"kind":"capture"')
+        return log_path.read_bytes().count(CAPTURE)
     except FileNotFoundError:
         return 0
+
+
+class LogCounter:
+    """Counts the capture lines of a step log another process appends to, reading only the
+    bytes after the last complete line seen (the log grows to megabytes: reading it whole at
+    every poll cost more CPU than the child being watched). A resume truncates a torn last
+    line before appending: the torn bytes are never counted past, and a log shorter than what
+    was counted is counted again from the start."""
+
+    def __init__(self, log_path: Path):
+        self.path, self.count, self._offset = log_path, 0, 0
+
+    def __call__(self) -> int:
+        try:
+            with open(self.path, "rb") as log:
+                if os.fstat(log.fileno()).st_size < self._offset:
+                    self.count, self._offset = 0, 0
+                log.seek(self._offset)
+                new = log.read()
+        except FileNotFoundError:
+            return self.count
+        complete = new[:new.rfind(b"\n") + 1]
+        self._offset += len(complete)
+        self.count += complete.count(CAPTURE)
+        return self.count
 
 
 def kill_when_logged(command: list[str], log_path: Path, frames: int, stderr_path: Path,
@@ -55,9 +83,10 @@ def kill_when_logged(command: list[str], log_path: Path, frames: int, stderr_pat
     """
     with open(stderr_path, "wb") as stderr:
         child = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=stderr)
+    logged = LogCounter(log_path)
     try:
         deadline = time.monotonic() + START_TIMEOUT_S
-        while logged_frames(log_path) < frames:
+        while logged() < frames:
             assert child.poll() is None, f"child ended early: {stderr_path.read_text()}"
             assert time.monotonic() < deadline, "child did not reach the kill point in time"
             time.sleep(POLL_S)      # another process's file: polling is the only way to see it
