@@ -175,6 +175,28 @@ def small_profile(folder: Path, width: int, height: int) -> Path:
     return profile
 
 
+def test_the_log_poll_counts_complete_capture_lines_through_a_torn_tail_and_a_truncation(
+        tmp_path):
+    log = tmp_path / LOG_NAME
+    counter = LogCounter(log)
+    assert counter() == 0                                   # not written yet
+    capture = b'{"kind":"capture","step":1}\n'
+    log.write_bytes(capture + b'{"kind":"move"}\n' + capture + b'{"kind":"cap')
+    assert counter() == 2                                   # the torn line is not counted
+    with open(log, "ab") as f:
+        f.write(b'ture","step":3}\n')
+    assert counter() == 3 == logged_frames(log)             # ... until it is complete
+    # a resume truncates a torn tail, then appends: nothing counted twice or skipped
+    log.write_bytes(capture * 3 + b'{"kind":"captu')
+    assert counter() == 3
+    os.truncate(log, len(capture) * 3)
+    with open(log, "ab") as f:
+        f.write(capture)
+    assert counter() == 4 == logged_frames(log)
+    log.write_bytes(capture)                                # a shorter log: counted afresh
+    assert counter() == 1
+
+
 @pytest.mark.slow
 def test_sigkill_mid_acquisition_then_resume_completes_the_stack(tmp_path):
     """The virtual profile at 320 × 240: kill once at a seeded random frame."""

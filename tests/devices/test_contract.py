@@ -17,6 +17,7 @@ import math
 import os
 import socket
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -441,3 +442,19 @@ KIND_CONTRACTS: dict[str, Callable[[Any, Connection], None]] = {
 
 def test_every_kind_has_a_behavioural_contract():
     assert set(KIND_CONTRACTS) == set(KIND_PROTOCOLS)
+
+
+def test_a_plugin_asked_for_by_name_imports_only_its_own_module():
+    """`get_plugin` imports the one plugin (connecting a virtual rig does not load the
+    goniometer's optics or a serial driver); `discover` still lists every plugin, loaded."""
+    script = ("import sys\n"
+              "from devices.registry import discover, get_plugin\n"
+              "assert get_plugin('sim-camera').ok\n"
+              "before = {m for m in ('devices.sim.goniometer', 'devices.drivers.grbl') "
+              "if m in sys.modules}\n"
+              "plugins = discover()\n"
+              "print(sorted(before), all(p.ok for p in plugins.values()), len(plugins))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["[]", "True", str(len(PLUGINS))]

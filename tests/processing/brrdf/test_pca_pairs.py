@@ -64,6 +64,43 @@ def test_greedy_starts_at_the_largest_basis_entry_and_minimises_the_condition():
     assert best <= np.percentile(random_conds, 5)
 
 
+def seed_greedy(basis: np.ndarray, count: int, allowed=None) -> list[int]:
+    """Seed §4.5 as written: from the largest basis entry, add the candidate whose rows have
+    the smallest cond₂ (numpy's `cond`, one candidate at a time; the first of equal ones)."""
+    candidates = list(range(len(basis))) if allowed is None else list(np.flatnonzero(allowed))
+    chosen = [max(candidates, key=lambda c: (np.abs(basis[c]).max(), -c))]
+    while len(chosen) < count:
+        rest = [c for c in candidates if c not in chosen]
+        conds = [np.linalg.cond(basis[chosen + [c]]) for c in rest]
+        finite = [i for i, value in enumerate(conds) if np.isfinite(value)]
+        if finite:
+            chosen.append(rest[min(finite, key=lambda i: (conds[i], i))])
+        else:
+            chosen.append(max(rest, key=lambda c: (np.abs(basis[c]).max(), -c)))
+    return [int(c) for c in chosen]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(4, 60), st.integers(1, 6), st.integers(1, 8),
+       st.sampled_from(["plain", "ties", "singular", "allowed"]))
+def test_the_greedy_choice_is_the_seeds_one_candidate_at_a_time(seed, pairs, components,
+                                                                 count, case):
+    # all candidates' SVDs in one call must choose what the literal scan chooses, ties and
+    # rank-deficient candidates included
+    rng = np.random.default_rng(seed)
+    basis = rng.standard_normal((pairs, components))
+    allowed = None
+    if case == "ties":
+        basis[rng.integers(0, pairs, 3)] = basis[0]           # equal rows: equal conditions
+    elif case == "singular":
+        basis[:, -1] = 0.0                                     # every R is rank-deficient
+    elif case == "allowed":
+        allowed = rng.random(pairs) < 0.6
+        allowed[0] = True
+    count = min(count, pairs if allowed is None else int(allowed.sum()))
+    assert select_pairs(basis, count, allowed=allowed) == seed_greedy(basis, count, allowed)
+
+
 def test_oversampling_lowers_the_noise_of_the_reconstruction():
     clean = low_rank_samples(3, seed=2)
     pca = fit_pca(clean, components=3)
