@@ -33,10 +33,8 @@ def _condition(rows: np.ndarray) -> float:
 def _conditions(stacked: np.ndarray) -> np.ndarray:
     """cond₂ of each matrix of a (B, m, n) stack; inf where the smallest singular value is 0."""
     sigma = np.linalg.svd(stacked, compute_uv=False)
-    smallest = sigma[:, -1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(smallest > 0, sigma[:, 0] / np.where(smallest > 0, smallest, 1.0),
-                        np.inf)
+        return np.where(sigma[:, -1] > 0, sigma[:, 0] / sigma[:, -1], np.inf)
 
 
 def select_pairs(basis: np.ndarray, count: int, *, method: str = "greedy",

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,16 +37,18 @@ def bench(tmp_path_factory):
     folder = tmp_path_factory.mktemp("gonio")
     data = tomllib.loads(resource_path("profiles", "goniometer.toml").read_text())
     data["camera"].update(width=64, height=48, material="TEXTYELL", seed=5)
-    for role in ("light_filter", "camera_filter"):
-        data[role]["settle_s"] = 0.01
     data["turntable"]["speed_deg_per_s"] = 3600.0
-    profile = folder / "gonio.toml"
-    profile.write_text(tomli_w.dumps(data))
-    for role in ("light_filter", "camera_filter"):
-        data[role]["settle_s"] = 0.0
-    instant = folder / "gonio-virtual-time.toml"
-    instant.write_text(tomli_w.dumps(data))
-    manager = DeviceManager(load_profile(instant))
+
+    def profile_file(name: str, settle_s: float) -> Path:
+        for role in ("light_filter", "camera_filter"):
+            data[role]["settle_s"] = settle_s
+        path = folder / f"{name}.toml"
+        path.write_text(tomli_w.dumps(data))
+        return path
+
+    profiles = {"settling": profile_file("gonio", 0.01),
+                "virtual time": profile_file("gonio-virtual-time", 0.0)}
+    manager = DeviceManager(load_profile(profiles["virtual time"]))
     try:
         manager.connect_all()
         devices = manager.devices()
@@ -58,7 +61,7 @@ def bench(tmp_path_factory):
                         ("sensor", params["sensor"])):
         files[name] = folder / f"{name}.json"
         files[name].write_text(json.dumps(value))
-    return {"settling": profile, "virtual time": instant}, files
+    return profiles, files
 
 
 def acquire(bench, out, filters: str = "settling") -> list[str]:
