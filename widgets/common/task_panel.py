@@ -7,8 +7,8 @@ which would push their Cancel buttons out of view.
 from __future__ import annotations
 
 from PySide6.QtCore import QSize, Qt
-from PySide6.QtWidgets import (QFrame, QHBoxLayout, QLabel, QProgressBar, QPushButton,
-                               QScrollArea, QSizePolicy, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QFrame, QHBoxLayout, QLabel, QLayout, QProgressBar,
+                               QPushButton, QScrollArea, QSizePolicy, QVBoxLayout, QWidget)
 
 from widgets.common.layout import summary_panel
 from widgets.common.tasks import Task, TaskManager
@@ -128,6 +128,9 @@ class TaskPanel(QWidget):
         self._container = QWidget()
         self._rows_layout = QVBoxLayout(self._container)
         self._rows_layout.setContentsMargins(0, 0, 0, 0)
+        # the rows' list grows the moment its layout runs (not when the scroll area next
+        # handles its events: on a busy GUI thread the rows showed squeezed until then)
+        self._rows_layout.setSizeConstraint(QLayout.SetMinimumSize)
         self._rows_layout.addStretch(1)
         # a list of rows: it scrolls vertically, and its rows never need to scroll sideways
         self.scroll_area = scroll = QScrollArea()
