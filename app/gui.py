@@ -4,7 +4,6 @@ from __future__ import annotations
 import logging
 import os
 import sys
-import threading
 from pathlib import Path
 
 from app.commands import CommandError
@@ -50,27 +49,6 @@ def create_studio(profile_path: Path | None = None, tab: int | None = None,
     return context, window
 
 
-def _warm_up_kernels_in_background() -> threading.Thread:
-    """Compile (or load from numba's cache) the detector's, the triangulation's and the
-    virtual rig's kernels (sheet map, ray tracer, frames) on a daemon thread, so the studio
-    starts at once and no detection (or first rendered frame) waits for a compile."""
-    def run():
-        from processing.calibration import triangulation
-        from processing.rig import render
-        from processing.spacetime import median_jit
-
-        try:
-            median_jit.warm_up()
-            triangulation.warm_up()
-            render.warm_up()
-        except Exception:  # noqa: BLE001 - a failed compile only costs speed; say why
-            log.exception("compiling the kernels failed; the numpy paths are used")
-
-    thread = threading.Thread(target=run, name="kernel-warm-up", daemon=True)
-    thread.start()
-    return thread
-
-
 def run_gui(profile_path: Path | None = None, screenshot: Path | None = None,
             tab: int | None = None) -> int:
     _ensure_platform(screenshot is not None)
@@ -80,7 +58,9 @@ def run_gui(profile_path: Path | None = None, screenshot: Path | None = None,
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance() or QApplication(sys.argv[:1])
-    _warm_up_kernels_in_background()
+    from app.kernels import warm_up_in_background
+
+    warm_up_in_background()
     app.setApplicationName("Light Transport Studio")
     app.setOrganizationName("LightTransportStudio")
     # A screenshot shows the default layout, whatever the user last arranged.

@@ -137,9 +137,11 @@ def _render(calibration, distance, inclusions, t: int, first: int, count: int) -
 def _write_store(store: Path, calibration, distance, inclusions, shape) -> None:
     import zarr
 
+    from processing.io.session import FRAME_COMPRESSORS
+
     t, v, u = shape
     array = zarr.create_array(store=str(store), shape=shape, chunks=(1, v, u), dtype="uint16",
-                              overwrite=True)
+                              overwrite=True, compressors=FRAME_COMPRESSORS)
     step = 16
     for first in range(0, t, step):
         count = min(step, t - first)

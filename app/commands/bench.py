@@ -181,6 +181,7 @@ def _bench_streaming(args, width: int, height: int) -> dict:
 def _bench_out_of_core(args, width: int, height: int) -> dict:
     import zarr
 
+    from processing.io.session import FRAME_COMPRESSORS
     from processing.spacetime.out_of_core import detect_surface_chunked, detect_surface_dask
     from processing.spacetime.params import DetectionParams
     from processing.spacetime.synthetic import iter_frames, true_depth
@@ -196,7 +197,7 @@ def _bench_out_of_core(args, width: int, height: int) -> dict:
         else:
             array = zarr.create_array(store=str(store), shape=(args.frames, height, width),
                                       chunks=(1, height, width), dtype="uint16",
-                                      overwrite=True)
+                                      overwrite=True, compressors=FRAME_COMPRESSORS)
             for t, frame in enumerate(iter_frames(truth, args.frames)):
                 array[t] = frame
             write_s = time.perf_counter() - started

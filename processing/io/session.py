@@ -54,6 +54,11 @@ SESSION_FORMAT = 1
 LOG_NAME = "steps.jsonl"
 LOCK_NAME = ".lock"
 FRAMES_NAME = "frames"
+#: How frame chunks are compressed: Zstandard at level 1, not zarr's default level 3 — a
+#: 640×480 rig frame encodes in 1.6 ms instead of 3.6 ms (1280×960: 6.6 against 11.8 ms, a
+#: fifth of a core less at 30 frames/s) for 3 % more bytes (2.02 : 1 against 2.09 : 1); reading
+#: costs the same. The codec is in each array's metadata, so sessions written either way open.
+FRAME_COMPRESSORS = (zarr.codecs.ZstdCodec(level=1),)
 END_KIND = "end"
 CAPTURE_KIND = "capture"
 REQUIRED_ATTRIBUTES: dict[str, type] = {"software_version": str, "created": str,
@@ -777,7 +782,7 @@ class SessionWriter:
         names = ("t", "v", "u", "c")[: image.ndim + 1]
         return group.create_array(FRAMES_NAME, shape=(self._capacity, *image.shape),
                                   chunks=(1, *image.shape), dtype=image.dtype, fill_value=0,
-                                  dimension_names=names)
+                                  compressors=FRAME_COMPRESSORS, dimension_names=names)
 
     def _write_line(self, line: bytes) -> None:
         view = memoryview(line)

@@ -43,9 +43,9 @@ def test_reuse_store_detects_the_sweep_written_before(capsys, tmp_path):
 
 
 def test_studio_warm_up_runs_on_a_thread_of_its_own():
-    from app.gui import _warm_up_kernels_in_background
+    from app.kernels import warm_up_in_background
 
-    thread = _warm_up_kernels_in_background()
+    thread = warm_up_in_background()
     assert thread.daemon and thread.name == "kernel-warm-up"
     thread.join(timeout=120)
     assert not thread.is_alive()

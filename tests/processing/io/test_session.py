@@ -80,6 +80,29 @@ def test_the_array_is_one_frame_per_chunk_and_preallocated(tmp_path):
     assert zarr.open_array(tmp_path / "s" / "frames", mode="r").shape == (1, 6, 8)  # trimmed
 
 
+@pytest.mark.parametrize("level", [1, 0])
+def test_frames_are_zstd_level_1_and_sessions_of_the_old_default_still_open(tmp_path,
+                                                                            monkeypatch, level):
+    """Level 1 is what the writer uses; level 0 (zarr's default, Zstandard level 3) is what
+    sessions written before it hold: both open, verify and read back the same pixels."""
+    import zarr
+    from zarr.codecs import ZstdCodec
+
+    import processing.io.session as session
+
+    monkeypatch.setattr(session, "FRAME_COMPRESSORS", (ZstdCodec(level=level),)
+                        if level != 1 else session.FRAME_COMPRESSORS)
+    images = [np.asarray(i * 7 + np.arange(480 * 640).reshape(480, 640) % 4000, np.uint16)
+              for i in range(3)]
+    write_session(tmp_path / "s", images)
+    codecs = zarr.open_array(tmp_path / "s" / "frames", mode="r").metadata.codecs
+    assert [(type(c).__name__, getattr(c, "level", None)) for c in codecs] \
+        == [("BytesCodec", None), ("ZstdCodec", level)]
+    reader = open_session(tmp_path / "s")
+    assert reader.verify().ok and reader.verify().checked == 3
+    np.testing.assert_array_equal(reader.stack(), np.stack(images))
+
+
 def test_capacity_grows_when_a_plan_captures_more(tmp_path):
     images = frames(5)
     write_session(tmp_path / "s", images, capacity=2)
