@@ -10,6 +10,8 @@ import json
 import subprocess
 import sys
 
+from tests.cli_server import run as cli_run
+
 
 def cli(*args) -> list[str]:
     """The command line of ``ltstudio ARGS…`` in this interpreter (arguments as strings)."""
@@ -25,7 +27,7 @@ def finish(process: subprocess.Popen, what: str, timeout: float = 1200) -> dict:
 
 def refused(*args, timeout: float = 600) -> str:
     """The one-line message of a command that must fail."""
-    done = subprocess.run(cli(*args), capture_output=True, text=True, timeout=timeout)
+    done = cli_run(cli(*args), capture_output=True, text=True, timeout=timeout)
     assert done.returncode != 0, f"{args[:2]} succeeded: {done.stdout[-500:]}"
     lines = [line for line in done.stderr.strip().splitlines()
              if line.startswith("ltstudio: error")]

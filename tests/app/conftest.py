@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli_server import popen as cli_popen, run as cli_run
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -29,7 +31,7 @@ class PendingCalibration:
 
     def __init__(self, folder: Path):
         self.folder = folder
-        self._child = subprocess.Popen(
+        self._child = cli_popen(
             [sys.executable, "-m", "app", "simulate", "calibration",
              "--out", str(folder / "session"), "--json"],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -40,7 +42,7 @@ class PendingCalibration:
             out, err = self._child.communicate(timeout=1200)
             assert self._child.returncode == 0, f"simulate calibration: {err[-2000:]}"
             calibration = self.folder / "calib.npz"
-            done = subprocess.run(
+            done = cli_run(
                 [sys.executable, "-m", "app", "calibrate", "scanner", str(self.folder / "session"),
                  "--out", str(calibration), "--json"],
                 cwd=REPO, capture_output=True, text=True, timeout=1200)

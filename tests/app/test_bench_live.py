@@ -1,15 +1,16 @@
 """``ltstudio bench-live``: the studio window keeps up with a replayed camera (small sweep)."""
 import json
 import os
-import subprocess
 import sys
+
+from tests.cli_server import run as cli_run
 
 
 def test_the_live_viewer_keeps_up_stores_every_frame_and_matches_batch(tmp_path):
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
-    done = subprocess.run([sys.executable, "-m", "app", "bench-live", "--frames", "24",
-                           "--resolution", "160x120", "--fps", "20", "--json"],
-                          capture_output=True, text=True, env=env, timeout=240)
+    done = cli_run([sys.executable, "-m", "app", "bench-live", "--frames", "24",
+                    "--resolution", "160x120", "--fps", "20", "--json"],
+                   capture_output=True, text=True, env=env, timeout=240)
     assert done.returncode == 0, done.stderr[-2000:]
     data = json.loads(done.stdout)
     assert data["frames_stored"] == 24 and data["all_frames_stored"]
@@ -22,10 +23,10 @@ def test_the_live_viewer_keeps_up_stores_every_frame_and_matches_batch(tmp_path)
 
 def test_bad_arguments_are_one_line_errors(tmp_path):
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
-    done = subprocess.run([sys.executable, "-m", "app", "bench-live", "--fps", "0"],
-                          capture_output=True, text=True, env=env, timeout=60)
+    done = cli_run([sys.executable, "-m", "app", "bench-live", "--fps", "0"],
+                   capture_output=True, text=True, env=env, timeout=60)
     assert done.returncode == 2 and "--fps must be > 0" in done.stderr
-    done = subprocess.run([sys.executable, "-m", "app", "bench-live", "--session",
-                           str(tmp_path / "nothing")], capture_output=True, text=True, env=env,
-                          timeout=60)
+    done = cli_run([sys.executable, "-m", "app", "bench-live", "--session",
+                    str(tmp_path / "nothing")], capture_output=True, text=True, env=env,
+                   timeout=60)
     assert done.returncode == 2 and "nothing" in done.stderr

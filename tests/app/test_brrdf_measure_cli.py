@@ -4,12 +4,12 @@ one-line refusals of bad input."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
 import pytest
 
 from app.cli import main
+from tests.cli_server import run as cli_run
 
 SMALL = ["--resolution", "64x48", "--angles", "0:150:30", "--key-angles", "0,60,150"]
 
@@ -23,9 +23,9 @@ def run(capsys, *argv):
 @pytest.fixture(scope="module")
 def small_session(tmp_path_factory):
     out = tmp_path_factory.mktemp("brrdf") / "session"
-    done = subprocess.run([sys.executable, "-m", "app", "simulate", "brrdf", "--material",
-                           "TEXTYELL", *SMALL, "--out", str(out), "--json"],
-                          capture_output=True, text=True, timeout=600)
+    done = cli_run([sys.executable, "-m", "app", "simulate", "brrdf", "--material",
+                    "TEXTYELL", *SMALL, "--out", str(out), "--json"],
+                   capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return out, json.loads(done.stdout)
 

@@ -4,7 +4,6 @@ to the same BRRDF as an uninterrupted run with the same seed."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -14,6 +13,7 @@ import pytest
 import tomli_w
 
 from processing.io.session import open_session
+from tests.cli_server import run as cli_run
 
 ANGLES = "0,10,20,30,40,50,60,70,80,90,100,110,120,130,140,150"
 KEYS = "0,70,150"
@@ -78,8 +78,8 @@ def test_a_measurement_killed_in_the_sparse_angles_resumes_to_the_same_brrdf(ben
     from processing.brrdf.reconstruct import reconstruct_session
 
     reference = tmp_path / "reference"
-    done = subprocess.run(acquire(bench, reference, "virtual time"), capture_output=True,
-                          text=True, timeout=600)
+    done = cli_run(acquire(bench, reference, "virtual time"), capture_output=True,
+                   text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     expected = open_session(reference)
     key_frames = sum(r["metadata"]["role"] == "key" for r in expected.frame_records)

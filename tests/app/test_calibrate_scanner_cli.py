@@ -6,13 +6,13 @@ test and the measured figures in the README."""
 from __future__ import annotations
 
 import math
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 
 from processing.io.session import SessionWriter
+from tests.cli_server import run as cli_run
 
 TARGET = {"name": "rig-dots", "kind": "dots", "rows": 6, "cols": 7, "pitch_mm": 10.0,
           "dot_diameter_mm": 4.0, "mount": {"centre_height_mm": 31.0, "offset_z_mm": -30.0,
@@ -54,8 +54,8 @@ def sheet_meta(index, angle_deg, sheet):
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "app", "calibrate", "scanner", *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
+    return cli_run([sys.executable, "-m", "app", "calibrate", "scanner", *map(str, args)],
+                   capture_output=True, text=True, timeout=120)
 
 
 CASES = {

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
 import sys
 
 import numpy as np
@@ -17,11 +16,12 @@ import pytest
 
 from processing.calibration.calibration_file import load_calibration
 from processing.calibration.validation import fit_sphere, validate_scan_session
+from tests.cli_server import run as cli_run
 
 
 def run(*args, timeout=240):
-    done = subprocess.run([sys.executable, "-m", "app", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
+    done = cli_run([sys.executable, "-m", "app", *map(str, args)], capture_output=True,
+                   text=True, timeout=timeout)
     return done
 
 

@@ -13,6 +13,7 @@ import tomli_w
 
 from devices.profile import load_profile
 from resources import VIRTUAL_PROFILE
+from tests.cli_server import run as cli_run
 
 REPO = Path(__file__).resolve().parents[2]
 BUILT_IN = {
@@ -27,8 +28,8 @@ BUILT_IN = {
 
 def ltstudio(*args: str, timeout: float = 120, env: dict | None = None):
     environment = {**os.environ, "QT_QPA_PLATFORM": "offscreen", **(env or {})}
-    return subprocess.run([sys.executable, "-m", "app", *args], cwd=REPO, capture_output=True,
-                          text=True, timeout=timeout, env=environment)
+    return cli_run([sys.executable, "-m", "app", *args], cwd=REPO, capture_output=True,
+                   text=True, timeout=timeout, env=environment)
 
 
 def test_version():

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from processing.io.session import SessionWriter, open_session
+from tests.cli_server import popen as cli_popen, run as cli_run
 
 REPO = Path(__file__).resolve().parents[2]
 RESOLUTION = "160x120"
@@ -35,8 +36,8 @@ pytestmark = pytest.mark.timeout(900)
 
 
 def ltstudio(*args, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=REPO,
-                          capture_output=True, text=True, timeout=timeout)
+    return cli_run([sys.executable, "-m", "app", *map(str, args)], cwd=REPO,
+                   capture_output=True, text=True, timeout=timeout)
 
 
 def finish(process: subprocess.Popen, what: str) -> dict:
@@ -97,7 +98,7 @@ def sheet_frames(session: Path, angle_index: int) -> list[int]:
 def recorded(tmp_path_factory) -> Recorded:
     folder = tmp_path_factory.mktemp("damaged")
     # side by side: the renderer is single-threaded and the machine has two cores
-    children = [subprocess.Popen(
+    children = [cli_popen(
         [sys.executable, "-m", "app", *map(str, args)], cwd=REPO, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True) for args in (
         ("simulate", "scan", "--resolution", RESOLUTION, "--frames", SHEETS,

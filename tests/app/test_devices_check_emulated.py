@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -13,6 +12,7 @@ import tomli_w
 
 from devices.sim.emulators import FW102CFirmware, GrblFirmware, PtyEmulator, VariSpecFirmware
 from resources import VIRTUAL_PROFILE
+from tests.cli_server import run as cli_run
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -46,9 +46,9 @@ def _profile(tmp_path: Path, emulators) -> Path:
 
 def test_devices_check_reports_every_role_ok(tmp_path, emulators):
     profile = _profile(tmp_path, emulators)
-    result = subprocess.run([sys.executable, "-m", "app", "devices", "check", "--profile",
-                             str(profile), "--json"], cwd=REPO, capture_output=True, text=True,
-                            timeout=120, env={**os.environ})
+    result = cli_run([sys.executable, "-m", "app", "devices", "check", "--profile",
+                      str(profile), "--json"], cwd=REPO, capture_output=True, text=True,
+                     timeout=120, env={**os.environ})
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads(result.stdout)
     assert report["ok"] is True
@@ -66,9 +66,9 @@ def test_devices_check_reports_every_role_ok(tmp_path, emulators):
 def test_devices_check_names_the_role_that_does_not_answer(tmp_path, emulators):
     profile = _profile(tmp_path, emulators)
     emulators["fw102c"].mute = True
-    result = subprocess.run([sys.executable, "-m", "app", "devices", "check", "--profile",
-                             str(profile), "--json"], cwd=REPO, capture_output=True, text=True,
-                            timeout=120)
+    result = cli_run([sys.executable, "-m", "app", "devices", "check", "--profile",
+                      str(profile), "--json"], cwd=REPO, capture_output=True, text=True,
+                     timeout=120)
     assert result.returncode == 1
     report = json.loads(result.stdout)
     wheel = report["roles"]["camera_filter"]

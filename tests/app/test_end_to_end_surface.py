@@ -20,6 +20,7 @@ import pytest
 
 from devices.plans.calibration import spread_sheets
 from tests.cli_runs import cli, finish
+from tests.cli_server import popen as cli_popen
 
 RESOLUTION = "640x480"
 SIZE_MM = 40.0
@@ -48,8 +49,8 @@ def pipeline(tmp_path_factory, default_calibration):
     children: list[subprocess.Popen] = []
 
     def run(*args) -> subprocess.Popen:
-        child = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True)
+        child = cli_popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True)
         children.append(child)
         return child
 

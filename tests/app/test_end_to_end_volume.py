@@ -36,6 +36,7 @@ import numpy as np
 import pytest
 
 from tests.cli_runs import cli, finish, refused
+from tests.cli_server import popen as cli_popen
 
 RESOLUTION = "320x240"
 SHEETS = 256
@@ -59,8 +60,8 @@ def rig(tmp_path_factory):
     children: list[subprocess.Popen] = []
 
     def run(*args) -> subprocess.Popen:
-        child = subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True)
+        child = cli_popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True)
         children.append(child)
         return child
 

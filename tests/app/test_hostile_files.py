@@ -31,6 +31,7 @@ import pyvista as pv
 from app.cli import main
 from resources import VIRTUAL_PROFILE, resource_path
 from tests.calibrations import write_parallel_calibration
+from tests.cli_server import run as cli_run
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -314,9 +315,9 @@ def test_a_garbled_preset_is_refused(valid, tmp_path, garbling):
 # --- the same as real processes: one case per command -----------------------------------------
 
 def ltstudio(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "app", *args], cwd=REPO, capture_output=True,
-                          text=True, timeout=180,
-                          env={**os.environ, "QT_QPA_PLATFORM": "offscreen"})
+    return cli_run([sys.executable, "-m", "app", *args], cwd=REPO, capture_output=True,
+                   text=True, timeout=180,
+                   env={**os.environ, "QT_QPA_PLATFORM": "offscreen"})
 
 
 PROCESS_CASES = [("calibration", "bit-flipped", "triangulate"),

@@ -25,6 +25,7 @@ from devices.sim.camera import SCENE_SETTINGS
 from devices.sim.scene import SceneSnapshot, setup_from_settings
 from processing.io.session import LOG_NAME, SessionReader, open_session
 from resources import VIRTUAL_PROFILE
+from tests.cli_server import popen as cli_popen, run as cli_run
 
 REPO = Path(__file__).resolve().parents[2]
 FRAMES = 120
@@ -82,7 +83,7 @@ def kill_when_logged(command: list[str], log_path: Path, frames: int, stderr_pat
     Returns the number of frames logged when the child had ended.
     """
     with open(stderr_path, "wb") as stderr:
-        child = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=stderr)
+        child = cli_popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=stderr)
     logged = LogCounter(log_path)
     try:
         deadline = time.monotonic() + START_TIMEOUT_S
@@ -131,15 +132,15 @@ def unlogged_chunks(session: Path, frames_logged: int) -> list[int]:
 
 
 def session_info(session: Path) -> dict:
-    result = subprocess.run(ltstudio("session", "info", str(session), "--json"), cwd=REPO,
-                            capture_output=True, text=True, timeout=120)
+    result = cli_run(ltstudio("session", "info", str(session), "--json"), cwd=REPO,
+                     capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 
 
 def resume(session: Path) -> dict:
-    result = subprocess.run(ltstudio("session", "resume", str(session), "--json"), cwd=REPO,
-                            capture_output=True, text=True, timeout=300)
+    result = cli_run(ltstudio("session", "resume", str(session), "--json"), cwd=REPO,
+                     capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)
 
@@ -254,8 +255,8 @@ def test_calibration_plan_killed_in_the_probe_and_in_the_captures_resumes_identi
     probe and again, after a resume, during the captures: the resumed session chose the same
     sheet range and holds frames bit-identical to an uninterrupted run with the same seed."""
     reference = tmp_path / "reference"
-    done = subprocess.run(simulate_calibration(reference), cwd=REPO, capture_output=True,
-                          text=True, timeout=300)
+    done = cli_run(simulate_calibration(reference), cwd=REPO, capture_output=True,
+                   text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     expected = open_session(reference)
     probe_frames = sum(r["metadata"]["role"].startswith("probe") for r in expected.frame_records)

@@ -8,7 +8,6 @@ resolution and sheet count).
 """
 from __future__ import annotations
 
-import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import tomli_w
 
 from resources import VIRTUAL_PROFILE
+from tests.cli_server import run as cli_run
 
 REPO = Path(__file__).resolve().parents[2]
 WIDTH, HEIGHT, SHEET_COUNT = 160, 120, 24
@@ -33,7 +33,7 @@ def small_rig_profile(path: Path) -> Path:
 
 def record_calibration_session(folder: Path) -> Path:
     """Record the small calibration session into ``folder`` (about 15 s); return it."""
-    done = subprocess.run(
+    done = cli_run(
         [sys.executable, "-m", "app", "simulate", "calibration", "--resolution",
          f"{WIDTH}x{HEIGHT}", "--sheet-count", str(SHEET_COUNT), "--sheets", "5",
          "--sheet-range", "6,10", "--out", str(folder)],
