@@ -146,15 +146,25 @@ def residual_curve(pca: BispectralPCA, samples: np.ndarray, max_pairs: int, *,
     """Relative RMS error of reconstructing ``samples`` (N × K) from 1 … ``max_pairs`` pairs.
 
     With p pairs the basis keeps min(p − oversample, n) ≥ 1 components.
+
+    Both methods choose pairs one after another without looking at ``count`` (it only says
+    when to stop), so the pairs for p are the first p of those for any larger count on the
+    same basis: one `select_pairs` per distinct number of components, with the largest count
+    that keeps it, gives every point of the curve (24 pairs from 6 components: 39 greedy
+    steps instead of 300).
     """
-    errors = []
-    for count in range(1, max_pairs + 1):
-        components = max(1, min(count - oversample, pca.components))
-        truncated = pca.truncated(components)
-        pairs = select_pairs(truncated.basis, count, method=method)
-        rec = PairReconstruction(truncated, tuple(pairs)).reconstruct(samples[:, pairs])
-        errors.append(relative_rms(rec, samples))
-    return np.asarray(errors)
+    counts = np.arange(1, max_pairs + 1)
+    components = np.maximum(1, np.minimum(counts - oversample, pca.components))
+    errors = np.empty(len(counts))
+    for kept in np.unique(components):
+        truncated = pca.truncated(int(kept))
+        group = counts[components == kept]
+        order = select_pairs(truncated.basis, int(group[-1]), method=method)
+        for count in group:
+            pairs = tuple(order[:count])
+            rec = PairReconstruction(truncated, pairs).reconstruct(samples[:, list(pairs)])
+            errors[count - 1] = relative_rms(rec, samples)
+    return errors
 
 
 def choose_pair_count(curve: np.ndarray, target_error: float) -> int:

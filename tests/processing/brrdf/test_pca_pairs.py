@@ -123,6 +123,24 @@ def test_the_residual_curve_falls_and_picks_the_count_for_a_target():
         choose_pair_count(curve[:2], 1e-6)
 
 
+@pytest.mark.parametrize("method", ["greedy", "qr"])
+@pytest.mark.parametrize("oversample", [0, 2])
+def test_the_residual_curve_is_a_fresh_choice_of_pairs_for_every_count(method, oversample):
+    # the curve takes each count's pairs as the first ones of one longer choice: equal to
+    # choosing them afresh for every count, as the curve is defined
+    data = low_rank_samples(4, samples=120, pairs=60, seed=5)
+    data += np.random.default_rng(6).normal(0, 1e-3, data.shape)
+    pca = fit_pca(data, components=4)
+    expected = []
+    for count in range(1, 13):
+        truncated = pca.truncated(max(1, min(count - oversample, pca.components)))
+        pairs = select_pairs(truncated.basis, count, method=method)
+        rec = PairReconstruction(truncated, tuple(pairs)).reconstruct(data[:, pairs])
+        expected.append(relative_rms(rec, data))
+    curve = residual_curve(pca, data, 12, method=method, oversample=oversample)
+    np.testing.assert_array_equal(curve, expected)
+
+
 def test_asking_more_pairs_than_exist_is_refused():
     pca = fit_pca(low_rank_samples(2), components=2)
     with pytest.raises(BrrdfError, match="171 pairs: 170 wavelength pairs exist"):
