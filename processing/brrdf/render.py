@@ -127,8 +127,12 @@ def _pair_product(values: Any, grid: BispectralGrid, out_curves: np.ndarray,
     """Tₒᵀ D U for each sample (…, a, b): Tₒ (n_o, a) output curves, U (n_i, b) the spectrum
     each input channel stands for."""
     pairs = _pair_values(values, grid)
-    return np.einsum("ka,...k,kb->...ab", out_curves[grid.emission_index], pairs,
-                     in_spectra[grid.excitation_index])
+    # one matrix product (BLAS) with the pairs' (a, b) weights, not a three-operand einsum
+    # (30 000 samples × 170 pairs × 4 × 4: 116 → 21 ms; equal to 7e-16 relative)
+    weights = np.einsum("ka,kb->kab", out_curves[grid.emission_index],
+                        in_spectra[grid.excitation_index])
+    return (pairs @ weights.reshape(len(weights), -1)).reshape(*pairs.shape[:-1],
+                                                               *weights.shape[1:])
 
 
 def rgbu_cmfs(band_centres_nm: Any) -> np.ndarray:
