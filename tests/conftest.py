@@ -80,15 +80,31 @@ def shared_dir() -> Path:
 XVFB_TESTS = REPO_ROOT / "tests" / "gui"
 
 
+#: The files that take longest (wall seconds on 2 workers, measured 2026-12-25), run first:
+#: pytest-xdist hands each worker a file at a time in collection order, so a long file that
+#: came late kept one worker busy after the other had finished (35 s of the offscreen pass).
+LONGEST_FIRST = ("tests/app/test_end_to_end_volume.py",     # 150 s
+                 "tests/app/test_end_to_end_surface.py",    # 90 s
+                 "tests/app/test_brrdf_measure_cli.py",     # 50 s
+                 "tests/gui/test_visibility.py",            # 42 s
+                 "tests/app/test_sigkill.py",               # 41 s
+                 "tests/gui/test_calibration_wizard.py",    # 37 s
+                 "tests/devices/workflows/test_brrdf.py",   # 35 s
+                 "tests/app/test_brrdf_sigkill.py")         # 31 s
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """Refuse an ``xvfb`` test outside `XVFB_TESTS`: the Xvfb pass would never run it."""
+    """Refuse an ``xvfb`` test outside `XVFB_TESTS` (the Xvfb pass would never run it); put
+    the `LONGEST_FIRST` files first (each file's tests stay together, in their order)."""
     stray = [item.nodeid for item in items if item.get_closest_marker("xvfb") is not None
              and XVFB_TESTS not in Path(item.path).resolve().parents]
     if stray:
         folder = XVFB_TESTS.relative_to(REPO_ROOT)
         raise pytest.UsageError(f"tests marked xvfb must live in {folder} (scripts/test runs "
                                 f"only that folder under Xvfb): {', '.join(stray)}")
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
 
 
 @pytest.fixture(autouse=True)
