@@ -402,6 +402,14 @@ def _is_cli(args) -> bool:
     return len(args) >= 3 and args[0] == sys.executable and args[1:3] == ["-m", "app"]
 
 
+def fork(args, **kwargs) -> ServerProcess:
+    """``args`` (the CLI in this interpreter) forked by this process's server, whatever the
+    environment says (the server's own tests)."""
+    if not _is_cli(args):
+        raise ValueError(f"not a command line of python -m app: {args[:3]}")
+    return ServerProcess(args, server=_Server.get(), **kwargs)
+
+
 def popen(args, **kwargs):
     """`subprocess.Popen` of ``args``, forked by the server when ``args`` is the CLI in this
     interpreter and the environment allows it (see the module docstring)."""
@@ -412,11 +420,11 @@ def popen(args, **kwargs):
     return subprocess.Popen(args, **kwargs)
 
 
-def run(args, *, capture_output=False, timeout=None, check=False, **kwargs):
-    """`subprocess.run` through `popen`."""
+def run(args, *, capture_output=False, timeout=None, check=False, start=popen, **kwargs):
+    """`subprocess.run` through `popen` (or ``start``: `fork`)."""
     if capture_output:
         kwargs["stdout"] = kwargs["stderr"] = subprocess.PIPE
-    process = popen(args, **kwargs)
+    process = start(args, **kwargs)
     try:
         out, err = process.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:

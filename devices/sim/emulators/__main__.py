@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import threading
 
 from devices.sim.emulators import FIRMWARE, PtyEmulator, create_firmware
@@ -20,6 +21,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-v", "--verbose", action="store_true", help="log the traffic")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING)
+    # Ctrl-C (SIGINT) stops it even when started from a shell or program that ignores SIGINT
+    # for its children (a background job): Python installs no handler for an ignored signal
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     with PtyEmulator(create_firmware(args.name), link_path=args.link) as emulator:
         try:                              # Ctrl-C from the moment the path is out
             print(emulator.port_path, flush=True)

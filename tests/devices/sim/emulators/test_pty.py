@@ -73,9 +73,12 @@ def test_unknown_emulator_is_named():
         create_firmware("fw103")
 
 
-def test_python_m_serves_until_ctrl_c():
+@pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN], ids=["default", "ignored"])
+def test_python_m_serves_until_ctrl_c(inherited):
+    # "ignored": started as a shell's background job is (SIGINT ignored from the start)
     child = subprocess.Popen([sys.executable, "-m", "devices.sim.emulators", "grbl"],
-                             cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+                             cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, inherited))
     try:
         path = child.stdout.readline().strip()
         assert path.startswith("/dev/pts/")
