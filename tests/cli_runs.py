@@ -1,4 +1,5 @@
-"""Running ``ltstudio`` (``python -m app``) in child processes, for the end-to-end tests.
+"""Running ``ltstudio`` (``python -m app``) in child processes, for the end-to-end tests
+(forked by `tests.cli_server` when it can).
 
 `cli` builds the command line, `finish` waits for a child started with it and returns its
 JSON report (asserting it succeeded), `refused` runs a command that must fail and returns its

@@ -47,34 +47,25 @@ IMPORT_TIME_PREFIXES = ("NUMBA_", "PYTHON")
 
 # --- the server -------------------------------------------------------------------------------
 
-def _preload() -> None:
-    """Import what the commands import and load the compiled kernels (never start a thread:
-    the children are forked)."""
-    import numpy  # noqa: F401
-    import pyvista  # noqa: F401
-    import scipy.interpolate  # noqa: F401
-    import scipy.ndimage  # noqa: F401
-    import scipy.optimize  # noqa: F401
-    import scipy.sparse.linalg  # noqa: F401
-    import scipy.spatial  # noqa: F401
-    import zarr  # noqa: F401
+#: What the commands import, loaded once by the server (a child imports anything else itself).
+PRELOAD = ("numpy", "pyvista", "scipy.interpolate", "scipy.ndimage", "scipy.optimize",
+           "scipy.sparse.linalg", "scipy.spatial", "zarr", "app.cli", "app.commands.acquire",
+           "app.commands.simulate", "app.commands.reconstruct", "app.commands.calibrate",
+           "app.commands.session", "app.commands.bench", "devices.sim.camera",
+           "processing.io.session", "processing.rig.render", "processing.spacetime.detection",
+           "processing.calibration.session_fit", "processing.volume.pipeline")
 
-    import app.cli  # noqa: F401
-    import app.commands.acquire  # noqa: F401
-    import app.commands.simulate  # noqa: F401
-    import devices.sim.camera  # noqa: F401
-    import processing.io.session  # noqa: F401
-    import processing.rig.render  # noqa: F401
+
+def _preload() -> None:
+    """Import `PRELOAD` and load the compiled kernels (never start a thread: the children are
+    forked)."""
+    import importlib
+
     from app.kernels import warm_up
 
+    for module in PRELOAD:
+        importlib.import_module(module)
     warm_up()
-    for module in ("app.commands.reconstruct", "app.commands.calibrate", "app.commands.session",
-                   "app.commands.bench", "processing.spacetime.detection",
-                   "processing.calibration.fit", "processing.volume.pipeline"):
-        try:
-            __import__(module)
-        except ImportError:        # a module renamed: the child imports what it needs
-            pass
 
 
 def _run_child(request: dict, fds: list[int], inherited: list) -> None:
@@ -185,7 +176,7 @@ def _fork_for(conn: socket.socket, selector, children) -> None:
     sys.stderr.flush()
     pid = os.fork()
     if pid == 0:                                                   # never returns
-        _run_child(request, fds, [selector, *selector_objects(selector),
+        _run_child(request, fds, [selector, *_watched(selector),
                                    *(c for _, c in children.values())])
     for fd in fds:
         os.close(fd)
@@ -196,7 +187,7 @@ def _fork_for(conn: socket.socket, selector, children) -> None:
     conn.send(json.dumps({"pid": pid}).encode())
 
 
-def selector_objects(selector) -> list:
+def _watched(selector) -> list:
     """Everything ``selector`` watches (sockets, descriptors) except standard input."""
     return [key.fileobj for key in selector.get_map().values() if key.fd != sys.stdin.fileno()]
 

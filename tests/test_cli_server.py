@@ -6,18 +6,14 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
 from processing.io.session import SessionWriter
+from tests.cli_runs import cli as ltstudio
 from tests.cli_server import ServerProcess, fork, popen, run
-
-
-def ltstudio(*args) -> list[str]:
-    return [sys.executable, "-m", "app", *map(str, args)]
 
 
 @pytest.mark.parametrize("args", [["--version"], ["session", "info", "no-such-session"],
